@@ -1,0 +1,3 @@
+"""cia-jax: Contrast-Imitate-Adapt (CIA) in JAX. See README.md and DESIGN.md."""
+
+__version__ = "0.1.0"

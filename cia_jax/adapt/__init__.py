@@ -1,0 +1,1 @@
+"""TS-CEM, the alignment reward and the host loop (Adapt)."""

@@ -1,0 +1,1 @@
+"""IAAformer, alignment losses, hindsight augmentation, metrics and training (Contrast)."""

@@ -1,0 +1,1 @@
+"""Human and robot priors: file format, kinematic chain, smoothing, synthetic demonstrations."""

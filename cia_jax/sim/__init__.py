@@ -1,0 +1,1 @@
+"""RM65 + Inspire-style hand in MJX / MuJoCo: scenes, Cartesian control, rollouts."""

@@ -1,0 +1,1 @@
+"""TrajGAN, GAN inversion and semantic directions (Imitate)."""
