@@ -78,3 +78,24 @@ def matrix_to_euler_xyz(r: jax.Array) -> jax.Array:
     rx = jnp.arctan2(r[2, 1], r[2, 2])
     rz = jnp.arctan2(r[1, 0], r[0, 0])
     return jnp.stack([rx, ry, rz])
+
+
+# --- Mounting (Sec. 4.1.1: arm mounted horizontally on a mobile chassis) --------------------
+# All trajectories, priors and layouts live in the *anchor frame*: x forward, y left, z up,
+# metres. For the robot the anchor is the robot origin, a point a fixed vertical offset below
+# the arm base (the paper's "fixed vertical offset point of the robotic arm base"), as the
+# pelvis is below the human shoulder. The base is mounted on the chassis side with its z axis
+# pointing to the robot's right (-y), so joint 2 sits where a right shoulder would.
+BASE_POS_IN_ORIGIN = np.array([0.0, 0.0, 0.35])
+# Columns are the base_link axes expressed in the anchor frame: x_b = +x, y_b = +z, z_b = -y.
+BASE_ROT_IN_ORIGIN = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
+# Tool centre point (palm centre of the hand) in the flange frame, metres.
+TCP_IN_FLANGE = np.array([0.0, 0.0, 0.10])
+
+
+def tcp_pose_in_origin(q: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """TCP pose in the anchor (robot origin) frame: `(pos [3] metres, rot [3, 3])` for `q [6]`."""
+    p, r = flange_pose(q)
+    p = p + r @ jnp.asarray(TCP_IN_FLANGE, q.dtype)
+    rb = jnp.asarray(BASE_ROT_IN_ORIGIN, q.dtype)
+    return jnp.asarray(BASE_POS_IN_ORIGIN, q.dtype) + rb @ p, rb @ r
