@@ -63,3 +63,8 @@ def check_task(name: str) -> str:
     if name not in TASKS:
         raise ValueError(f"unknown task '{name}'; valid tasks: {', '.join(TASKS)}")
     return name
+
+
+# Where every demonstration starts and the robot's trajectories begin: the hand in front of
+# the right hip, palm down, fingers forward (anchor frame, metres).
+HOME_RANGES = {"x": (0.16, 0.22), "y": (-0.30, -0.24), "z": (0.02, 0.08)}

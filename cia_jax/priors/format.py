@@ -120,10 +120,16 @@ def validate_arrays(arrays: dict, where: str = "<arrays>") -> int:
             _fail(where, key, f"non-finite value (NaN or inf) at frame {bad}")
     contact = np.asarray(arrays["contact"])
     if np.any((contact < 0) | (contact > 1)):
-        _fail(where, "contact", f"values outside [0,1] (min {contact.min():.3g}, max {contact.max():.3g})")
+        _fail(
+            where,
+            "contact",
+            f"values outside [0,1] (min {contact.min():.3g}, max {contact.max():.3g})",
+        )
     box = np.asarray(arrays["object_box"])
     if np.any((box < 0) | (box > 1)):
-        _fail(where, "object_box", f"values outside [0,1] (min {box.min():.3g}, max {box.max():.3g})")
+        _fail(
+            where, "object_box", f"values outside [0,1] (min {box.min():.3g}, max {box.max():.3g})"
+        )
     if np.any(box[:, 2] < box[:, 0]) or np.any(box[:, 3] < box[:, 1]):
         bad = int(np.argmax((box[:, 2] < box[:, 0]) | (box[:, 3] < box[:, 1])))
         _fail(where, "object_box", f"x2 < x1 or y2 < y1 at frame {bad}")
@@ -189,7 +195,9 @@ def save_priors(path: str | os.PathLike, priors: Priors | dict, **meta) -> Path:
     if isinstance(priors, Priors):
         m = np.asarray(priors.mask)
         arrays = {
-            k: np.asarray(getattr(priors, k))[m] for k in ARRAY_KEYS if getattr(priors, k) is not None
+            k: np.asarray(getattr(priors, k))[m]
+            for k in ARRAY_KEYS
+            if getattr(priors, k) is not None
         }
     else:
         arrays = {k: np.asarray(v) for k, v in priors.items()}

@@ -1,0 +1,85 @@
+"""Savitzky-Golay smoothing in JAX (Sec. 3.1), equal to `scipy.signal.savgol_filter(mode="interp")`.
+
+The filter is linear, so it is written as two small matrices built once in numpy from
+`(window_length, polyorder)`: the interior is a correlation with the central least-squares
+row, and each edge (the first and last `window_length // 2` samples) is the value of the
+polynomial fitted to the first / last `window_length` samples, as scipy's "interp" mode does.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+
+@functools.lru_cache(maxsize=64)
+def _projection(window_length: int, polyorder: int) -> np.ndarray:
+    """`[W, W]` hat matrix: row r gives the fitted polynomial's value at sample r of a window."""
+    t = np.arange(window_length, dtype=np.float64) - (window_length - 1) / 2.0
+    vander = np.vander(t / max(1.0, (window_length - 1) / 2.0), polyorder + 1, increasing=True)
+    return vander @ np.linalg.pinv(vander)
+
+
+def savgol_smooth(x: jax.Array, window_length: int, polyorder: int, axis: int = 0) -> jax.Array:
+    """Savitzky-Golay filter along `axis`; equals scipy's `savgol_filter(..., mode="interp")`.
+
+    Args:
+      x: array of any shape; the filtered axis needs at least `window_length` samples.
+      window_length: odd window length (static).
+      polyorder: polynomial order, `< window_length` (static).
+      axis: axis to filter (static).
+
+    Returns:
+      The smoothed array, same shape and dtype as `x`.
+    """
+    if window_length % 2 != 1 or window_length < 1:
+        raise ValueError(
+            f"savgol_smooth: window_length must be a positive odd int, got {window_length}"
+        )
+    if not 0 <= polyorder < window_length:
+        raise ValueError(
+            f"savgol_smooth: polyorder must be in [0, window_length), got {polyorder} for {window_length}"
+        )
+    n = x.shape[axis]
+    if n < window_length:
+        raise ValueError(
+            f"savgol_smooth: axis {axis} has {n} samples, fewer than window_length {window_length}"
+        )
+    hat = jnp.asarray(_projection(window_length, polyorder), x.dtype)
+    half = window_length // 2
+    xt = jnp.moveaxis(x, axis, 0)
+    # Interior: y[i] = sum_k hat[half, k] x[i - half + k].
+    windows = jnp.stack([xt[k : n - window_length + 1 + k] for k in range(window_length)], axis=0)
+    interior = jnp.tensordot(hat[half], windows, axes=(0, 0))
+    head = jnp.tensordot(hat[:half], xt[:window_length], axes=(1, 0))
+    tail = jnp.tensordot(hat[half + 1 :], xt[n - window_length :], axes=(1, 0))
+    y = jnp.concatenate([head, interior, tail], axis=0)
+    return jnp.moveaxis(y, 0, axis)
+
+
+@functools.partial(jax.jit, static_argnames=("window_length", "polyorder"))
+def smooth_priors_arrays(arrays: dict, window_length: int = 9, polyorder: int = 2) -> dict:
+    """Smooths the per-frame prior streams of one video along time (Sec. 3.1).
+
+    Smooths `wrist_pos`, `wrist_rot`, `keypoints_2d`, `contact` and `object_box`; `contact`
+    is clipped back to [0, 1] and the box re-ordered so that x1 <= x2, y1 <= y2 and clipped to
+    [0, 1] (smoothing a step can overshoot; these are properties of the filter's output, not
+    of the input data, which is validated before and after).
+    """
+    out = dict(arrays)
+    for key in ("wrist_pos", "wrist_rot", "keypoints_2d", "object_box", "contact"):
+        if key in arrays:
+            out[key] = savgol_smooth(arrays[key], window_length, polyorder, axis=0)
+    if "contact" in out:
+        out["contact"] = jnp.clip(out["contact"], 0.0, 1.0)
+    if "keypoints_2d" in out:
+        out["keypoints_2d"] = jnp.clip(out["keypoints_2d"], 0.0, 1.0)
+    if "object_box" in out:
+        b = jnp.clip(out["object_box"], 0.0, 1.0)
+        lo = jnp.minimum(b[:, :2], b[:, 2:])
+        hi = jnp.maximum(b[:, :2], b[:, 2:])
+        out["object_box"] = jnp.concatenate([lo, hi], axis=1)
+    return out

@@ -1,0 +1,370 @@
+"""Embedded synthetic human demonstrations for the six tasks.
+
+Each video is produced the way a real one would be seen by the extraction pipeline of
+Sec. 3.1: a human body (SMPL-X 22-joint chain with a random height and arm proportions) is
+driven through a task-shaped motion (approach, contact, manipulate, retreat) by inverse
+kinematics of the spine and right arm; a camera at a random pose films it; the object moves
+with the task (the grasped object lifts, the drawer slides, the door swings, wiped marks
+shrink); body pose, 2D keypoints, object boxes and contact are corrupted by extraction noise
+and dropped detections; the action priors are then retargeted to the pelvis anchor and
+Savitzky-Golay smoothed. Per video: viewpoint, embodiment, layout, speed (non-uniform time
+warps) and pauses vary. Deterministic for a seed.
+
+Everything is one jitted, vmapped function shared by all tasks (a task is a set of plan
+parameters), so generating a data set compiles once.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from cia_jax import tasks as task_defs
+from cia_jax.priors import kinematics as kin
+from cia_jax.priors.format import Priors, priors_from_arrays
+from cia_jax.priors.smoothing import smooth_priors_arrays
+
+TASKS = task_defs.TASKS
+FPS = 30.0
+T_MAX = 150  # static frame budget; real lengths vary (about 60-140 frames)
+N_PHASES = 4  # 0 approach, 1 reach and close, 2 manipulate, 3 retreat / hold
+_SEG_PHASE = np.array([0, 1, 1, 2, 3])
+_SEG_CONTACT = np.array([0.0, 0.0, 1.0, 1.0, 0.0])
+_IK_JOINTS = np.array([3, 6, 9, 14, 17, 19, 21])  # spine1-3, r_collar, r_shoulder, r_elbow, r_wrist
+_KEYPOINT_ORDER = np.array([21] + [j for j in range(22) if j != 21])  # index 0 = right wrist
+N_MARKS = 5
+
+
+def _u(key, lo_hi, shape=()):
+    lo, hi = lo_hi
+    return jax.random.uniform(key, shape, minval=lo, maxval=hi)
+
+
+def _frame(fingers, palm):
+    """Rotation with tool z = fingers, tool y = palm normal (orthonormalised), x = y x z."""
+    z = fingers / jnp.linalg.norm(fingers)
+    y = palm - jnp.dot(palm, z) * z
+    y = y / jnp.linalg.norm(y)
+    return jnp.stack([jnp.cross(y, z), y, z], axis=1)
+
+
+def _rz(a):
+    c, s = jnp.cos(a), jnp.sin(a)
+    return jnp.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def _box_corners(center, half):
+    signs = jnp.array(
+        [[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], jnp.float32
+    )
+    return center + signs * half
+
+
+def _plan(task: str, key: jax.Array) -> dict:
+    """Task plan parameters in the anchor frame (host-side Python over a static task name)."""
+    r = task_defs.LAYOUT_RANGES[task]
+    k = jax.random.split(key, 12)
+    down, fwd = jnp.array([0.0, 0.0, -1.0]), jnp.array([1.0, 0.0, 0.0])
+    z3 = jnp.zeros(3)
+    plan = dict(
+        lin=z3, hinge=z3, theta=jnp.zeros(2), osc=z3, osc_cycles=jnp.array(0.0),
+        retreat=jnp.array([-0.08, 0.0, 0.04]), retreat_contact=jnp.array(0.0),
+        marks=jnp.zeros((N_MARKS, 3)), wipe=jnp.array(0.0), attach=jnp.array(1.0),
+    )  # fmt: skip
+    slop = jax.random.normal(k[0], (3,)) * 0.004  # demonstrator imprecision at contact
+    if task == "grasp":
+        half = _u(k[1], r["object_half"])
+        p = jnp.array(
+            [_u(k[2], r["object_x"]), _u(k[3], r["object_y"]), _u(k[4], r["table_z"]) + half]
+        )
+        rot = _frame(fwd + jnp.array([0.0, 0.0, -0.3]), down)
+        plan.update(contact=p + slop, rot=rot, pre=p + jnp.array([0.0, 0.0, 0.10]),
+                    lin=jnp.array([0.0, 0.0, _u(k[5], r["lift"])]), retreat=z3,
+                    retreat_contact=jnp.array(1.0), corners=_box_corners(p, half), target=p)  # fmt: skip
+    elif task in ("open_drawer", "close_drawer"):
+        h = jnp.array([_u(k[2], r["handle_x"]), _u(k[3], r["handle_y"]), _u(k[4], r["handle_z"])])
+        travel = _u(k[5], r["travel"])
+        sign = -1.0 if task == "open_drawer" else 1.0
+        face = _box_corners(h + jnp.array([0.01, 0.0, 0.0]), jnp.array([0.005, 0.15, 0.07]))
+        plan.update(contact=h + slop, rot=_frame(fwd, down), pre=h - jnp.array([0.08, 0.0, 0.0]),
+                    lin=jnp.array([sign * travel, 0.0, 0.0]), corners=face, target=h)  # fmt: skip
+    elif task in ("open_fridge", "close_fridge"):
+        h0 = jnp.array([_u(k[2], r["handle_x"]), _u(k[3], r["handle_y"]), _u(k[4], r["handle_z"])])
+        w = _u(k[5], r["door_width"])
+        angle = _u(k[6], r["angle"])
+        g = h0 - jnp.array([0.0, w, 0.0])
+        th = jnp.array([0.0, angle]) if task == "open_fridge" else jnp.array([angle, 0.0])
+        h = g + _rz(th[0]) @ (h0 - g)
+        f = _rz(th[0]) @ fwd
+        door = jnp.array([[0.0, dy, dz] for dy in (0.0, 1.0) for dz in (-1.0, 1.0)] * 2)
+        door = g + door * jnp.array([1.0, w + 0.03, 0.3]) + jnp.array([0.02, 0.0, h0[2] - g[2]])
+        door = door.at[4:, 0].add(0.03)  # door thickness
+        door = jax.vmap(lambda c: g + _rz(th[0]) @ (c - g))(door)
+        palm = _rz(th[0]) @ jnp.array([0.0, -1.0, 0.0]) if task == "open_fridge" else down
+        end_f = _rz(th[1]) @ fwd
+        plan.update(contact=h + slop, rot=_frame(f, palm), pre=h - 0.08 * f, hinge=g, theta=th,
+                    retreat=-0.08 * end_f, corners=door, target=h)  # fmt: skip
+    elif task == "wipe":
+        b = jnp.array([_u(k[2], r["board_x"]), _u(k[3], r["board_y"]), _u(k[4], r["table_z"])])
+        stroke = _u(k[5], r["stroke"])
+        marks = b + jnp.stack(
+            [jax.random.uniform(k[6], (N_MARKS,), minval=-0.02, maxval=0.02),
+             jax.random.uniform(k[7], (N_MARKS,), minval=-0.85, maxval=0.85) * stroke,
+             jnp.zeros(N_MARKS)], axis=1)  # fmt: skip
+        contact = b + jnp.array([0.0, 0.0, 0.01])
+        plan.update(contact=contact + slop, rot=_frame(fwd + jnp.array([0.0, 0.0, -0.2]), down),
+                    pre=contact + jnp.array([0.0, 0.0, 0.08]), osc=jnp.array([0.0, stroke, 0.0]),
+                    osc_cycles=jnp.array(2.0), retreat=jnp.array([0.0, 0.0, 0.10]), marks=marks,
+                    wipe=jnp.array(1.0), attach=jnp.array(0.0),
+                    corners=_box_corners(b, jnp.array([0.08, stroke + 0.05, 0.003])), target=contact)  # fmt: skip
+    else:
+        raise ValueError(f"unknown task '{task}'; valid tasks: {', '.join(TASKS)}")
+    hr = task_defs.HOME_RANGES
+    plan["home"] = jnp.array([_u(k[8], hr["x"]), _u(k[9], hr["y"]), _u(k[10], hr["z"])])
+    plan["home_rot"] = _frame(fwd, down)
+    return plan
+
+
+def _slerp(r0, r1, s):
+    rel = kin.matrix_to_axis_angle(r0.T @ r1)
+    return r0 @ kin.axis_angle_to_matrix(rel * s)
+
+
+def _min_jerk(s):
+    s = jnp.clip(s, 0.0, 1.0)
+    return s**3 * (10 - 15 * s + 6 * s**2)
+
+
+def _manip(plan, u):
+    """Wrist pose and object displacement at manipulation progress u in [0, 1]."""
+    th = plan["theta"][0] + (plan["theta"][1] - plan["theta"][0]) * u
+    rz = _rz(th - plan["theta"][0])
+    c, g = plan["contact"], plan["hinge"]
+    hinge_pos = jnp.where(jnp.any(plan["theta"] != 0), g + rz @ (c - g), c)
+    pos = hinge_pos + plan["lin"] * u + plan["osc"] * jnp.sin(2 * jnp.pi * plan["osc_cycles"] * u)
+    return pos, rz @ plan["rot"], rz, plan["lin"] * u
+
+
+def _wrist_targets(plan, times, seg_start, seg_move):
+    """Per-frame planned tool pose, contact, phase and object state (a scan over frames)."""
+    end_pos, end_rot, _, _ = _manip(plan, 1.0)
+
+    def frame(carry, t):
+        erased = carry
+        seg = jnp.clip(jnp.searchsorted(seg_start, t, side="right") - 1, 0, 4)
+        s = _min_jerk((t - seg_start[seg]) / seg_move[seg])
+        m_pos, m_rot, m_rz, m_lin = _manip(
+            plan, jnp.where(seg == 3, s, jnp.where(seg > 3, 1.0, 0.0))
+        )
+        starts = [plan["home"], plan["pre"], plan["contact"], None, end_pos]
+        ends = [plan["pre"], plan["contact"], plan["contact"], None, end_pos + plan["retreat"]]
+        rots0 = [plan["home_rot"], plan["home_rot"], plan["rot"], None, end_rot]
+        rots1 = [plan["home_rot"], plan["rot"], plan["rot"], None, end_rot]
+        cands_p = [
+            a + (b - a) * s if a is not None else m_pos for a, b in zip(starts, ends, strict=True)
+        ]
+        cands_r = [
+            _slerp(a, b, s) if a is not None else m_rot for a, b in zip(rots0, rots1, strict=True)
+        ]
+        pos = jnp.stack(cands_p)[seg]
+        rot = jnp.stack(cands_r)[seg]
+        contact = jnp.where(seg == 4, plan["retreat_contact"], jnp.asarray(_SEG_CONTACT)[seg])
+        # Object state: rigid part (hinge rotation + attached translation), wipe marks.
+        u = jnp.where(seg >= 3, jnp.where(seg == 3, s, 1.0), 0.0)
+        _, _, rz, lin = _manip(plan, u)
+        g = plan["hinge"]
+        corners = jax.vmap(lambda x: g + rz @ (x - g))(plan["corners"]) + lin * plan["attach"]
+        near = jnp.linalg.norm((plan["marks"] - pos)[:, :2], axis=1) < 0.04
+        erased = jnp.clip(erased + 0.35 * near * (contact > 0.5) * (seg == 3), 0.0, 1.0)
+        return erased, (pos, rot, contact, jnp.asarray(_SEG_PHASE)[seg], corners, erased)
+
+    _, out = jax.lax.scan(frame, jnp.zeros(N_MARKS), times)
+    return out
+
+
+def _arm_ik(targets_pos, targets_rot, offsets, base_pose):
+    """Spine + right-arm IK per frame (damped Gauss-Newton, warm-started along time)."""
+    c = jnp.asarray(kin.SMPL_TO_ANCHOR, jnp.float32)
+    tool = jnp.asarray(kin.WRIST_TO_TOOL, jnp.float32)
+    reg = jnp.array([8.0, 8.0, 8.0, 4.0, 0.3, 0.3, 0.5])[:, None] * jnp.ones((1, 3))
+
+    def fk(params):
+        pose = base_pose.at[_IK_JOINTS - 1].set(params.reshape(7, 3))
+        pos, rot = kin.forward_kinematics(jnp.zeros(3), pose, offsets)
+        return c @ (pos[21] - pos[0]), c @ rot[21] @ c.T @ tool
+
+    def residual(params, tp, tr, prev):
+        p, r = fk(params)
+        rot_err = kin.matrix_to_axis_angle(tr.T @ r)
+        damp = jnp.sqrt(reg.reshape(-1)) * 0.05 * (params - prev)
+        return jnp.concatenate([(p - tp) * 10.0, rot_err * 1.0, damp])
+
+    def solve(params, tp, tr, iters):
+        def it(x, _):
+            res = residual(x, tp, tr, params)
+            jac = jax.jacfwd(residual)(x, tp, tr, params)
+            step = jnp.linalg.solve(jac.T @ jac + 1e-3 * jnp.eye(21), jac.T @ res)
+            return x - step, None
+
+        x, _ = jax.lax.scan(it, params, None, length=iters)
+        return x
+
+    init = (
+        jnp.zeros(21)
+        .at[12:15]
+        .set(jnp.array([0.0, 0.0, 1.2]))
+        .at[15:18]
+        .set(jnp.array([0.0, -0.6, 0.0]))
+    )
+    first = solve(init, targets_pos[0], targets_rot[0], 40)
+
+    def step(prev, tgt):
+        x = solve(prev, tgt[0], tgt[1], 4)
+        return x, x
+
+    _, sols = jax.lax.scan(step, first, (targets_pos, targets_rot))
+    return jax.vmap(lambda s: base_pose.at[_IK_JOINTS - 1].set(s.reshape(7, 3)))(sols)
+
+
+@jax.jit
+def _render(plan: dict, key: jax.Array) -> dict:
+    """One video from its plan: timing, IK, camera, object, noise, retarget, smoothing."""
+    k = jax.random.split(key, 16)
+    # Timing: segment durations (s) x global speed x per-segment jitter, plus random pauses.
+    base = jnp.array([0.9, 0.7, 0.3, 1.2, 0.6])
+    speed = jax.random.uniform(k[0], (), minval=0.75, maxval=1.3)
+    move = base * speed * jax.random.uniform(k[1], (5,), minval=0.75, maxval=1.3)
+    pause = jnp.where(
+        jax.random.uniform(k[2], (5,)) < 0.25,
+        jax.random.uniform(k[3], (5,), minval=0.1, maxval=0.5),
+        0.0,
+    )
+    seg_start = jnp.concatenate([jnp.zeros(1), jnp.cumsum(move + pause)[:-1]])
+    total = jnp.sum(move + pause)
+    length = jnp.clip(jnp.floor(total * FPS).astype(jnp.int32) + 1, 40, T_MAX)
+    times = jnp.minimum(jnp.arange(T_MAX) / FPS, total)
+    pos, rot, contact, phase, corners, erased = _wrist_targets(plan, times, seg_start, move)
+    # Embodiment and posture.
+    height = jax.random.uniform(k[4], (), minval=1.55, maxval=1.90)
+    arm = jax.random.uniform(k[5], (), minval=0.93, maxval=1.08)
+    offsets = kin.rest_offsets(height, arm)
+    base_pose = jax.random.normal(k[6], (21, 3)) * 0.04
+    base_pose = base_pose.at[15].add(jnp.array([0.0, 0.0, -1.2]))  # left arm hangs down
+    body_pose = _arm_ik(pos, rot, offsets, base_pose)
+    # Camera: random viewpoint in front of the person, looking between pelvis and object.
+    az = jax.random.uniform(k[7], (), minval=-1.0, maxval=1.0)
+    el = jax.random.uniform(k[8], (), minval=0.1, maxval=0.6)
+    dist = jax.random.uniform(k[9], (), minval=1.6, maxval=2.4)
+    look = 0.5 * plan["target"] + jnp.array([0.0, 0.0, 0.1])
+    eye = look + dist * jnp.array(
+        [jnp.cos(el) * jnp.cos(az), jnp.cos(el) * jnp.sin(az), jnp.sin(el)]
+    )
+    world_to_cam = kin.look_at(eye, look, jnp.array([0.0, 0.0, 1.0]))
+    focal = jnp.full(2, 1.0) * jax.random.uniform(k[10], (), minval=0.9, maxval=1.2)
+    center = 0.5 + jax.random.normal(k[11], (2,)) * 0.01
+    c = jnp.asarray(kin.SMPL_TO_ANCHOR, jnp.float32)
+    root = world_to_cam @ c  # body canonical -> camera
+    global_orient = jnp.broadcast_to(kin.matrix_to_axis_angle(root), (T_MAX, 3))
+    transl = world_to_cam @ (-eye)
+    # Extraction noise on the estimated body pose (the OSX-style mesh recovery).
+    noisy_pose = body_pose + jax.random.normal(k[12], body_pose.shape) * 0.01
+    joints = jax.vmap(lambda go, bp: kin.forward_kinematics(go, bp, offsets, transl)[0])(
+        global_orient, noisy_pose
+    )
+    kp = kin.project(joints, focal, center)[:, _KEYPOINT_ORDER]
+    kp = kp + jax.random.normal(k[13], kp.shape) * 0.003
+    # Object box from the object's own 3D motion.
+    cam_pts = jnp.einsum("ij,tkj->tki", world_to_cam, corners - eye)
+    px = kin.project(cam_pts, focal, center)
+    mark_r = 0.02 * (1.0 - erased) + 0.002
+    mark_pts = plan["marks"][None, :, None, :] + mark_r[..., None, None] * jnp.array(
+        [[1.0, 1, 0], [-1, -1, 0], [1, -1, 0], [-1, 1, 0]])[None, None]  # fmt: skip
+    mark_cam = jnp.einsum("ij,tmkj->tmki", world_to_cam, mark_pts - eye)
+    mpx = kin.project(mark_cam, focal, center).reshape(T_MAX, -1, 2)
+    box_obj = jnp.concatenate([px.min(axis=1), px.max(axis=1)], axis=1)
+    box_marks = jnp.concatenate([mpx.min(axis=1), mpx.max(axis=1)], axis=1)
+    box = jnp.where(plan["wipe"] > 0.5, box_marks, box_obj)
+    box = box + jax.random.normal(k[14], box.shape) * 0.004
+    # Dropped detections: the detector misses ~6% of frames; the tracker holds the last box.
+    drop = jax.random.uniform(k[15], (T_MAX,)) < 0.06
+    drop = drop.at[0].set(False)
+    idx = jax.lax.cummax(jnp.where(drop, 0, jnp.arange(T_MAX)))
+    box = box[idx]
+    # Noisy per-frame contact detector (Faster-RCNN style): flips near transitions.
+    flip = jax.random.uniform(jax.random.fold_in(key, 99), (T_MAX,)) < 0.04
+    contact_obs = jnp.where(flip, 1.0 - contact, contact)
+    wrist_pos, wrist_rot = jax.vmap(kin.retarget, in_axes=(0, 0, None))(
+        global_orient, noisy_pose, offsets
+    )
+    return dict(
+        wrist_pos=wrist_pos, wrist_rot=wrist_rot, keypoints_2d=jnp.clip(kp, 0.0, 1.0),
+        contact=contact_obs, object_box=jnp.clip(box, 0.0, 1.0), body_pose=noisy_pose,
+        global_orient=global_orient, phase=phase, length=length, target=plan["target"],
+        planned_pos=pos, true_body_pose=body_pose,
+    )  # fmt: skip
+
+
+_render_batch = jax.jit(jax.vmap(_render))
+
+
+def _finish(out: dict, i: int) -> dict:
+    """Crops one rendered video to its length and smooths it (host side)."""
+    t = int(out["length"][i])
+    arrays = {
+        k: out[k][i, :t]
+        for k in ("wrist_pos", "wrist_rot", "keypoints_2d", "contact", "object_box")
+    }
+    arrays = {k: np.asarray(v) for k, v in smooth_priors_arrays(arrays).items()}
+    arrays["body_pose"] = np.asarray(out["body_pose"][i, :t])
+    arrays["global_orient"] = np.asarray(out["global_orient"][i, :t])
+    arrays["phase"] = np.asarray(out["phase"][i, :t], np.int32)
+    return arrays
+
+
+@functools.lru_cache(maxsize=8)
+def _plan_batch_fn(task: str):
+    return jax.jit(jax.vmap(lambda k: _plan(task, k)))
+
+
+def generate_arrays(task: str, n: int, seed: int) -> list[dict]:
+    """`n` videos of `task` as dicts of numpy arrays in the priors-file format (plus `target`).
+
+    Args:
+      task: one of `TASKS`.
+      n: number of videos.
+      seed: integer seed; the same `(task, n, seed)` gives the same videos, and video `i` of a
+        larger `n` equals video `i` of a smaller one.
+    """
+    task_defs.check_task(task)
+    keys = jax.vmap(lambda i: jax.random.fold_in(jax.random.PRNGKey(seed), i))(jnp.arange(n))
+    plan_keys, render_keys = jax.vmap(lambda k: jax.random.split(k))(keys).transpose(1, 0, 2)
+    plans = _plan_batch_fn(task)(plan_keys)
+    out = jax.device_get(_render_batch(plans, render_keys))
+    videos = []
+    for i in range(n):
+        arrays = _finish(out, i)
+        arrays["target"] = np.asarray(out["target"][i])
+        videos.append(arrays)
+    return videos
+
+
+def generate_videos(task: str, n: int, seed: int) -> list[Priors]:
+    """`n` validated, unpadded `Priors` of `task` (with body pose and phase labels)."""
+    return [
+        priors_from_arrays(
+            {k: v for k, v in a.items() if k != "target"}, f"synthetic:{task}:{seed}:{i}"
+        )
+        for i, a in enumerate(generate_arrays(task, n, seed))
+    ]
+
+
+def generate_video(task: str, seed: int) -> tuple[Priors, dict]:
+    """One video and its metadata (`task`, `source`, `fps`)."""
+    return generate_videos(task, 1, seed)[0], {
+        "task": task,
+        "source": f"synthetic:{seed}",
+        "fps": FPS,
+    }

@@ -1,0 +1,44 @@
+"""Per-task configs (`get_config(task, quick)`), flax-examples style."""
+
+from __future__ import annotations
+
+import dataclasses
+
+from cia_jax.tasks import TASKS, check_task
+
+
+@dataclasses.dataclass(frozen=True)
+class RunConfig:
+    """Everything `python -m experiments.run TASK` does, in one frozen record (saved as JSON)."""
+
+    task: str
+    seed: int = 0
+    n_videos: int = 96  # synthetic human demonstrations generated when --data is not given
+    # Contrast (IAAformer)
+    align_steps: int = 600
+    align_batch: int = 8
+    # Imitate (TrajGAN)
+    gan_steps: int = 1500
+    traj_steps: int = 64
+    # Adapt
+    cem_population: int = 256  # candidates rolled out in MJX per iteration
+    cem_executions: int = 20  # elite candidates sent to the robot per iteration (paper: 20)
+    cem_elites: int = 5
+    cem_iterations: int = 2
+    trials: int = 30
+    reward_demos: int = 4  # human demonstrations the reward is averaged over
+
+
+def get_config(task: str, quick: bool = False) -> RunConfig:
+    """The default config of `task`; `quick=True` shrinks every stage to run in minutes."""
+    check_task(task)
+    cfg = RunConfig(task=task)
+    if quick:
+        cfg = dataclasses.replace(
+            cfg, n_videos=24, align_steps=60, gan_steps=300, cem_population=32, cem_executions=6,
+            cem_elites=3, trials=4, reward_demos=2,
+        )  # fmt: skip
+    return cfg
+
+
+__all__ = ["RunConfig", "get_config", "TASKS"]

@@ -1,0 +1,129 @@
+"""Learn a skill from human demonstrations and adapt it to novel scenes: `python -m experiments.run TASK`.
+
+Stages (Algorithm 1): preprocessing (priors: generated synthetic demonstrations, or a folder of
+priors files given with --data, every file validated before any work starts), learning
+(IAAformer, TrajGAN, semantic directions; reused from checkpoints in the workdir), adaptation
+(GAN inversion to the scene's object, TS-CEM in MJX, elite executions on the robot adapter).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+import time
+from pathlib import Path
+
+from cia_jax.priors.format import PriorsError, load_folder
+from cia_jax.tasks import TASKS
+from experiments.configs import get_config
+
+
+def _parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(
+        prog="python -m experiments.run", description=__doc__.splitlines()[0]
+    )
+    ap.add_argument("task", help=f"task to learn, one of: {', '.join(TASKS)}")
+    ap.add_argument(
+        "--workdir",
+        type=Path,
+        default=None,
+        help="where checkpoints, logs and results go (default runs/TASK)",
+    )
+    ap.add_argument("--seed", type=int, default=0, help="seed of every random draw")
+    ap.add_argument(
+        "--quick", action="store_true", help="a tiny config that runs end to end in minutes"
+    )
+    ap.add_argument(
+        "--data",
+        type=Path,
+        default=None,
+        help="folder of priors .npz files to use instead of generated demonstrations",
+    )
+    ap.add_argument("--hardware", choices=("sim", "realman", "dry-run"), default="sim",
+                    help="robot adapter for the elite executions (default: simulated robot)")  # fmt: skip
+    ap.add_argument(
+        "--robot-ip",
+        default="192.168.1.18",
+        help="Realman controller address (--hardware realman/dry-run)",
+    )
+    ap.add_argument("--robot-port", type=int, default=8080, help="Realman controller port")
+    ap.add_argument(
+        "--stages",
+        default="all",
+        help="comma list of stages to run: priors,learn,adapt (default all)",
+    )
+    return ap
+
+
+def load_or_generate_priors(cfg, data: Path | None) -> tuple[list, str]:
+    """The task's human priors: every file of `data` validated first, else generated."""
+    if data is not None:
+        priors, metas, paths = load_folder(data)
+        tasks = {m.get("task") for m in metas if "task" in m}
+        if tasks and tasks != {cfg.task}:
+            raise PriorsError(
+                f"{data}: key 'task': files are for {sorted(tasks)}, not '{cfg.task}'"
+            )
+        return priors, f"{len(paths)} files from {data}"
+    from cia_jax.priors.synthetic import generate_videos
+
+    return generate_videos(
+        cfg.task, cfg.n_videos, cfg.seed
+    ), f"{cfg.n_videos} synthetic demonstrations (seed {cfg.seed})"
+
+
+def summarize(priors: list) -> str:
+    import numpy as np
+
+    lengths = np.array([p.length for p in priors])
+    contact = np.array([float(np.asarray(p.contact).mean()) for p in priors])
+    reach = np.array([float(np.linalg.norm(np.asarray(p.wrist_pos), axis=1).max()) for p in priors])
+    return (
+        f"videos {len(priors)}, frames {lengths.min()}-{lengths.max()} (mean {lengths.mean():.0f}), "
+        f"contact fraction {contact.mean():.2f}, max wrist distance from anchor {reach.max():.2f} m"
+    )
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = _parser().parse_args(argv)
+    if args.task not in TASKS:
+        print(
+            f"error: unknown task '{args.task}'; valid tasks: {', '.join(TASKS)}", file=sys.stderr
+        )
+        return 2
+    cfg = get_config(args.task, args.quick)
+    cfg = dataclasses.replace(cfg, seed=args.seed)
+    stages = (
+        {s.strip() for s in args.stages.split(",")}
+        if args.stages != "all"
+        else {"priors", "learn", "adapt"}
+    )
+    bad = stages - {"priors", "learn", "adapt"}
+    if bad:
+        print(
+            f"error: --stages: unknown stage(s) {sorted(bad)}; valid: priors, learn, adapt",
+            file=sys.stderr,
+        )
+        return 2
+    workdir = args.workdir or Path("runs") / args.task
+    t0 = time.time()
+    try:
+        priors, source = load_or_generate_priors(cfg, args.data)
+    except PriorsError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    workdir.mkdir(parents=True, exist_ok=True)
+    (workdir / "config.json").write_text(json.dumps(dataclasses.asdict(cfg), indent=2))
+    print(
+        f"[priors] {args.task}: {source}; {summarize(priors)} ({time.time() - t0:.1f} s)",
+        flush=True,
+    )
+    from experiments import pipeline
+
+    return pipeline.run(cfg, priors, workdir, stages, args, t_start=t0)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
