@@ -10,7 +10,7 @@ import sys
 from pathlib import Path
 
 from cia_jax.priors.format import save_priors
-from cia_jax.priors.synthetic import FPS, generate_arrays
+from cia_jax.priors.synthetic import EXTRA_KEYS, FPS, generate_arrays
 from cia_jax.tasks import TASKS
 
 
@@ -62,7 +62,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     videos = generate_arrays(args.task, args.n, args.seed)
     for i, v in enumerate(videos):
-        arrays = {k: a for k, a in v.items() if k != "target"}
+        arrays = {k: a for k, a in v.items() if k not in EXTRA_KEYS}
         save_priors(args.out / f"{args.task}_{args.seed:04d}_{i:05d}.npz", arrays, task=args.task,
                     source=f"synthetic:seed={args.seed}:video={i}", fps=FPS)  # fmt: skip
     print(f"wrote {len(videos)} {args.task} priors files to {args.out}")

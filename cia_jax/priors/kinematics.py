@@ -25,11 +25,12 @@ ARM_JOINTS = (13, 14, 16, 17, 18, 19, 20, 21)  # collars, shoulders, elbows, wri
 
 # Maps SMPL-X canonical coordinates (x left, y up, z forward) to the anchor frame.
 SMPL_TO_ANCHOR = np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
-# The tool frame of the hand, shared with the robot TCP: z along the fingers, y the palm
-# normal, x = y cross z. In the T-pose the right hand's fingers point to the body's right and
-# the palm faces down; this matrix holds the tool axes (columns) in the wrist joint's frame,
-# written in anchor coordinates. `wrist_rot` in the priors is the tool frame's rotation.
-WRIST_TO_TOOL = np.array([[-1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, -1.0, 0.0]])
+# The tool frame of the hand, shared with the robot TCP (`cia_jax/sim/hand.py`): x is the palm
+# normal, z points along the fingers, y = z cross x (the thumb side). In the T-pose the right
+# hand's fingers point to the body's right and the palm faces down; this matrix holds the tool
+# axes (columns) in the wrist joint's frame, in anchor coordinates. `wrist_rot` in the priors
+# is the tool frame's rotation.
+WRIST_TO_TOOL = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, -1.0], [-1.0, 0.0, 0.0]])
 
 # Offsets from the parent joint as fractions of body height, SMPL-X frame (x left, y up, z fwd).
 # Vertical landmarks (Winter): hip joint 0.53 H, shoulder 0.818 H, chin/neck 0.87 H; segment

@@ -35,20 +35,13 @@ _SEG_PHASE = np.array([0, 1, 1, 2, 3])
 _SEG_CONTACT = np.array([0.0, 0.0, 1.0, 1.0, 0.0])
 _IK_JOINTS = np.array([3, 6, 9, 14, 17, 19, 21])  # spine1-3, r_collar, r_shoulder, r_elbow, r_wrist
 _KEYPOINT_ORDER = np.array([21] + [j for j in range(22) if j != 21])  # index 0 = right wrist
-N_MARKS = 5
+EXTRA_KEYS = ("target", "contact_point")
+N_MARKS = 8  # = cia_jax.sim.scenes.N_MARKS
 
 
 def _u(key, lo_hi, shape=()):
     lo, hi = lo_hi
     return jax.random.uniform(key, shape, minval=lo, maxval=hi)
-
-
-def _frame(fingers, palm):
-    """Rotation with tool z = fingers, tool y = palm normal (orthonormalised), x = y x z."""
-    z = fingers / jnp.linalg.norm(fingers)
-    y = palm - jnp.dot(palm, z) * z
-    y = y / jnp.linalg.norm(y)
-    return jnp.stack([jnp.cross(y, z), y, z], axis=1)
 
 
 def _rz(a):
@@ -63,68 +56,76 @@ def _box_corners(center, half):
     return center + signs * half
 
 
+def _rot_y(a):
+    c, s = jnp.cos(a), jnp.sin(a)
+    return jnp.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+
+
 def _plan(task: str, key: jax.Array) -> dict:
-    """Task plan parameters in the anchor frame (host-side Python over a static task name)."""
-    r = task_defs.LAYOUT_RANGES[task]
-    k = jax.random.split(key, 12)
-    down, fwd = jnp.array([0.0, 0.0, -1.0]), jnp.array([1.0, 0.0, 0.0])
+    """Task plan in the anchor frame, from a scene layout drawn as the robot's scenes are.
+
+    The demonstrator's hand uses the same tool frame and grasp geometry as the robot hand
+    (`cia_jax.sim.reference`: tool x = palm normal, z = fingers; the tool point sits where
+    the palm encloses an object of the layout's size), so that the relative wrist motion is
+    the one a robot would need in that scene (Sec. 3.1's premise). The manipulated point
+    (object centre, handle, board centre) follows `handle(u)` for manipulation progress u.
+    """
+    from cia_jax.sim import hand, reference, scenes
+
+    lay = scenes.sample_layout(task, key)
+    k = jax.random.split(jax.random.fold_in(key, 7), 6)
     z3 = jnp.zeros(3)
     plan = dict(
-        lin=z3, hinge=z3, theta=jnp.zeros(2), osc=z3, osc_cycles=jnp.array(0.0),
-        retreat=jnp.array([-0.08, 0.0, 0.04]), retreat_contact=jnp.array(0.0),
-        marks=jnp.zeros((N_MARKS, 3)), wipe=jnp.array(0.0), attach=jnp.array(1.0),
+        lin=z3, osc=z3, hinge=jnp.array(0.0), closed=z3, width=jnp.array(0.0), angles=jnp.zeros(2),
+        yaw_ratio=jnp.array(0.0), retreat_contact=jnp.array(0.0), marks=jnp.zeros((N_MARKS, 3)),
+        wipe=jnp.array(0.0), attach=jnp.array(1.0), target=lay.target,
     )  # fmt: skip
-    slop = jax.random.normal(k[0], (3,)) * 0.004  # demonstrator imprecision at contact
+    slop = jax.random.normal(k[0], (3,)) * 0.003  # demonstrator imprecision at contact
+    bar = jnp.float32(scenes.HANDLE_RADIUS)
     if task == "grasp":
-        half = _u(k[1], r["object_half"])
-        p = jnp.array(
-            [_u(k[2], r["object_x"]), _u(k[3], r["object_y"]), _u(k[4], r["table_z"]) + half]
-        )
-        rot = _frame(fwd + jnp.array([0.0, 0.0, -0.3]), down)
-        plan.update(contact=p + slop, rot=rot, pre=p + jnp.array([0.0, 0.0, 0.10]),
-                    lin=jnp.array([0.0, 0.0, _u(k[5], r["lift"])]), retreat=z3,
-                    retreat_contact=jnp.array(1.0), corners=_box_corners(p, half), target=p)  # fmt: skip
+        rot = _rot_y(np.pi / 2 + reference.GRASP_TILT)
+        off = reference.grasp_offset(lay.half)
+        plan.update(rot=rot, off=off, lin=jnp.stack([0.0, 0.0, lay.lift]), retreat=z3,
+                    retreat_contact=jnp.array(1.0), corners=_box_corners(lay.target, lay.half))  # fmt: skip
+        pre_delta = -0.06 * rot[:, 0] + jnp.array([0.0, 0.0, 0.03])
     elif task in ("open_drawer", "close_drawer"):
-        h = jnp.array([_u(k[2], r["handle_x"]), _u(k[3], r["handle_y"]), _u(k[4], r["handle_z"])])
-        travel = _u(k[5], r["travel"])
+        rot = jnp.asarray(reference.PALM_DOWN, jnp.float32)
         sign = -1.0 if task == "open_drawer" else 1.0
-        face = _box_corners(h + jnp.array([0.01, 0.0, 0.0]), jnp.array([0.005, 0.15, 0.07]))
-        plan.update(contact=h + slop, rot=_frame(fwd, down), pre=h - jnp.array([0.08, 0.0, 0.0]),
-                    lin=jnp.array([sign * travel, 0.0, 0.0]), corners=face, target=h)  # fmt: skip
+        face = _box_corners(lay.target + jnp.array([scenes.HANDLE_STANDOFF, 0.0, 0.0]), jnp.array([0.005, 0.15, 0.07]))
+        plan.update(rot=rot, off=reference.grasp_offset(bar), lin=jnp.stack([sign * (lay.travel + 0.015), 0.0, 0.0]),
+                    retreat=jnp.array([0.0, 0.0, 0.06]), corners=face)  # fmt: skip
+        pre_delta = jnp.array([0.0, 0.0, 0.07])
     elif task in ("open_fridge", "close_fridge"):
-        h0 = jnp.array([_u(k[2], r["handle_x"]), _u(k[3], r["handle_y"]), _u(k[4], r["handle_z"])])
-        w = _u(k[5], r["door_width"])
-        angle = _u(k[6], r["angle"])
-        g = h0 - jnp.array([0.0, w, 0.0])
-        th = jnp.array([0.0, angle]) if task == "open_fridge" else jnp.array([angle, 0.0])
-        h = g + _rz(th[0]) @ (h0 - g)
-        f = _rz(th[0]) @ fwd
-        door = jnp.array([[0.0, dy, dz] for dy in (0.0, 1.0) for dz in (-1.0, 1.0)] * 2)
-        door = g + door * jnp.array([1.0, w + 0.03, 0.3]) + jnp.array([0.02, 0.0, h0[2] - g[2]])
-        door = door.at[4:, 0].add(0.03)  # door thickness
-        door = jax.vmap(lambda c: g + _rz(th[0]) @ (c - g))(door)
-        palm = _rz(th[0]) @ jnp.array([0.0, -1.0, 0.0]) if task == "open_fridge" else down
-        end_f = _rz(th[1]) @ fwd
-        plan.update(contact=h + slop, rot=_frame(f, palm), pre=h - 0.08 * f, hinge=g, theta=th,
-                    retreat=-0.08 * end_f, corners=door, target=h)  # fmt: skip
+        closed = scenes.closed_handle_pos(task, lay)
+        a0 = lay.angle if task == "close_fridge" else jnp.float32(0.0)
+        a1 = jnp.float32(-0.03) if task == "close_fridge" else lay.angle
+        hinge = closed + jnp.stack([scenes.HANDLE_STANDOFF, -lay.door_width, 0.0])
+        rot = _rz(reference.FRIDGE_YAW_RATIO * a0) @ jnp.asarray(reference.PALM_LEFT, jnp.float32)
+        door = jnp.array([[dx, dy, dz] for dx in (0.0, 0.03) for dy in (0.0, 1.0) for dz in (-1.0, 1.0)])
+        door = hinge + door * jnp.stack([1.0, lay.door_width + 0.03, 0.3]) + jnp.stack([0.0, 0.0, closed[2] - hinge[2]])
+        door = jax.vmap(lambda c: hinge + _rz(a0) @ (c - hinge))(door)
+        plan.update(rot=rot, off=reference.grasp_offset(bar), hinge=jnp.array(1.0), closed=closed,
+                    width=lay.door_width, angles=jnp.stack([a0, a1]), yaw_ratio=jnp.float32(reference.FRIDGE_YAW_RATIO),
+                    corners=door, hinge_pos=hinge)  # fmt: skip
+        end_rot = _rz(reference.FRIDGE_YAW_RATIO * a1) @ jnp.asarray(reference.PALM_LEFT, jnp.float32)
+        plan["retreat"] = -0.07 * end_rot[:, 0]
+        pre_delta = -0.07 * rot[:, 0]
     elif task == "wipe":
-        b = jnp.array([_u(k[2], r["board_x"]), _u(k[3], r["board_y"]), _u(k[4], r["table_z"])])
-        stroke = _u(k[5], r["stroke"])
-        marks = b + jnp.stack(
-            [jax.random.uniform(k[6], (N_MARKS,), minval=-0.02, maxval=0.02),
-             jax.random.uniform(k[7], (N_MARKS,), minval=-0.85, maxval=0.85) * stroke,
-             jnp.zeros(N_MARKS)], axis=1)  # fmt: skip
-        contact = b + jnp.array([0.0, 0.0, 0.01])
-        plan.update(contact=contact + slop, rot=_frame(fwd + jnp.array([0.0, 0.0, -0.2]), down),
-                    pre=contact + jnp.array([0.0, 0.0, 0.08]), osc=jnp.array([0.0, stroke, 0.0]),
-                    osc_cycles=jnp.array(2.0), retreat=jnp.array([0.0, 0.0, 0.10]), marks=marks,
-                    wipe=jnp.array(1.0), attach=jnp.array(0.0),
-                    corners=_box_corners(b, jnp.array([0.08, stroke + 0.05, 0.003])), target=contact)  # fmt: skip
+        rot = jnp.asarray(reference.PALM_DOWN, jnp.float32)
+        press = jnp.stack([0.0, 0.0, -(hand.PALM_HALF[0] - 0.004)])  # tcp 4 mm into the board
+        marks = jnp.concatenate([lay.marks, jnp.full((N_MARKS, 1), lay.target[2])], axis=1)
+        plan.update(rot=rot, off=rot.T @ press, osc=jnp.stack([0.0, lay.stroke + 0.03, 0.0]), retreat=jnp.array([0.0, 0.0, 0.06]),
+                    marks=marks, wipe=jnp.array(1.0), attach=jnp.array(0.0),
+                    corners=_box_corners(lay.target, jnp.asarray(scenes.BOARD_HALF)))  # fmt: skip
+        pre_delta = jnp.array([0.0, 0.0, 0.06])
     else:
         raise ValueError(f"unknown task '{task}'; valid tasks: {', '.join(TASKS)}")
+    plan.setdefault("hinge_pos", z3)
+    plan["contact"] = lay.target - plan["rot"] @ plan["off"] + slop
+    plan["pre"] = plan["contact"] + pre_delta
     hr = task_defs.HOME_RANGES
-    plan["home"] = jnp.array([_u(k[8], hr["x"]), _u(k[9], hr["y"]), _u(k[10], hr["z"])])
-    plan["home_rot"] = _frame(fwd, down)
+    plan["home"] = jnp.array([_u(k[1], hr["x"]), _u(k[2], hr["y"]), _u(k[3], hr["z"])])
+    plan["home_rot"] = jnp.asarray(reference.PALM_DOWN, jnp.float32)
     return plan
 
 
@@ -139,13 +140,20 @@ def _min_jerk(s):
 
 
 def _manip(plan, u):
-    """Wrist pose and object displacement at manipulation progress u in [0, 1]."""
-    th = plan["theta"][0] + (plan["theta"][1] - plan["theta"][0]) * u
-    rz = _rz(th - plan["theta"][0])
-    c, g = plan["contact"], plan["hinge"]
-    hinge_pos = jnp.where(jnp.any(plan["theta"] != 0), g + rz @ (c - g), c)
-    pos = hinge_pos + plan["lin"] * u + plan["osc"] * jnp.sin(2 * jnp.pi * plan["osc_cycles"] * u)
-    return pos, rz @ plan["rot"], rz, plan["lin"] * u
+    """Tool pose and object motion at manipulation progress u in [0, 1].
+
+    Returns `(tcp [3], rot [3,3], door_rot [3,3] (about the hinge since u = 0), lin [3])`.
+    """
+    from cia_jax.sim import scenes
+
+    a0, a1 = plan["angles"][0], plan["angles"][1]
+    a = a0 + (a1 - a0) * u
+    door = scenes.door_handle_pos(plan["closed"], plan["width"], a)
+    slide = plan["target"] + plan["lin"] * u + plan["osc"] * jnp.sin(2 * jnp.pi * u)
+    handle = jnp.where(plan["hinge"] > 0.5, door, slide)
+    rot = _rz(plan["yaw_ratio"] * (a - a0)) @ plan["rot"]
+    slop = plan["contact"] - (plan["target"] - plan["rot"] @ plan["off"])
+    return handle - rot @ plan["off"] + slop, rot, _rz(a - a0), plan["lin"] * u
 
 
 def _wrist_targets(plan, times, seg_start, seg_move):
@@ -175,9 +183,9 @@ def _wrist_targets(plan, times, seg_start, seg_move):
         # Object state: rigid part (hinge rotation + attached translation), wipe marks.
         u = jnp.where(seg >= 3, jnp.where(seg == 3, s, 1.0), 0.0)
         _, _, rz, lin = _manip(plan, u)
-        g = plan["hinge"]
+        g = plan["hinge_pos"]
         corners = jax.vmap(lambda x: g + rz @ (x - g))(plan["corners"]) + lin * plan["attach"]
-        near = jnp.linalg.norm((plan["marks"] - pos)[:, :2], axis=1) < 0.04
+        near = jnp.linalg.norm((plan["marks"] - pos)[:, :2], axis=1) < 0.03
         erased = jnp.clip(erased + 0.35 * near * (contact > 0.5) * (seg == 3), 0.0, 1.0)
         return erased, (pos, rot, contact, jnp.asarray(_SEG_PHASE)[seg], corners, erased)
 
@@ -302,7 +310,7 @@ def _render(plan: dict, key: jax.Array) -> dict:
     return dict(
         wrist_pos=wrist_pos, wrist_rot=wrist_rot, keypoints_2d=jnp.clip(kp, 0.0, 1.0),
         contact=contact_obs, object_box=jnp.clip(box, 0.0, 1.0), body_pose=noisy_pose,
-        global_orient=global_orient, phase=phase, length=length, target=plan["target"],
+        global_orient=global_orient, phase=phase, length=length, target=plan["target"], contact_point=plan["contact"],
         planned_pos=pos, true_body_pose=body_pose,
     )  # fmt: skip
 
@@ -330,7 +338,11 @@ def _plan_batch_fn(task: str):
 
 
 def generate_arrays(task: str, n: int, seed: int) -> list[dict]:
-    """`n` videos of `task` as dicts of numpy arrays in the priors-file format (plus `target`).
+    """`n` videos of `task` as dicts of numpy arrays in the priors-file format.
+
+    Two extra keys are not priors and are dropped before saving: `target` `[3]` (the object
+    point the hand acts on, the inversion's VE) and `contact_point` `[3]` (the tool position
+    planned at contact).
 
     Args:
       task: one of `TASKS`.
@@ -347,6 +359,7 @@ def generate_arrays(task: str, n: int, seed: int) -> list[dict]:
     for i in range(n):
         arrays = _finish(out, i)
         arrays["target"] = np.asarray(out["target"][i])
+        arrays["contact_point"] = np.asarray(out["contact_point"][i])
         videos.append(arrays)
     return videos
 

@@ -30,12 +30,14 @@ def test_deterministic_and_prefix_stable():
 
 @pytest.mark.parametrize("task", ["grasp", "open_fridge", "wipe"])
 def test_contact_happens_at_the_target(task):
-    """The wrist is at the task's contact target when contact starts (within embodiment noise)."""
+    """The wrist is at the planned contact pose when contact starts (within extraction noise),
+    and that pose is the hand's grasp pose on the task's target (a few cm from it)."""
     videos = generate_arrays(task, 6, seed=1)
     errs = []
     for v in videos:
         onset = int(np.argmax(v["phase"] == 2))  # manipulation starts in contact
-        errs.append(np.linalg.norm(v["wrist_pos"][onset] - v["target"]))
+        errs.append(np.linalg.norm(v["wrist_pos"][onset] - v["contact_point"]))
+        assert np.linalg.norm(v["contact_point"] - v["target"]) < 0.2
         assert v["contact"][onset] > 0.5
     assert np.median(errs) < 0.03, errs
 
