@@ -1,0 +1,114 @@
+"""The one protocol every robot adapter implements (simulated robot, Realman RM65, ...).
+
+A trajectory is `[steps, 7]` in the anchor frame (robot origin: x forward, y left, z up):
+tcp position in metres, tcp rotation as axis-angle (radians), gripper command in [0, 1]
+(0 open, 1 closed). An adapter first validates it with the shared safety checks
+(`cia_jax.hardware.safety`); a refused trajectory never reaches the actuators. Execution
+returns what the robot actually did as robot-side priors (the tool centre point is the
+wrist, `K = 1` keypoint), which the alignment reward scores against the human videos.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any, Protocol, runtime_checkable
+
+import jax
+import numpy as np
+
+from cia_jax.priors.format import Priors
+
+
+class SafetyError(RuntimeError):
+    """A trajectory was refused by the safety checks, or the robot faulted (one-line message)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class SafetyReport:
+    """Outcome of the pre-motion safety checks.
+
+    Attributes:
+      ok: True when every check passed.
+      reasons: one line per failed check (empty when `ok`).
+      joints: `[steps, 6]` joint trajectory (radians) from the IK, i.e. what a joint-space
+        adapter would stream; meaningful only where the IK converged.
+      info: numbers behind the checks (max joint step, max speed, IK residuals, ...).
+    """
+
+    ok: bool
+    reasons: list[str]
+    joints: np.ndarray
+    info: dict[str, Any] = dataclasses.field(default_factory=dict)
+
+    def raise_if_failed(self) -> None:
+        """Raises `SafetyError` naming every failed check."""
+        if not self.ok:
+            raise SafetyError("trajectory refused: " + "; ".join(self.reasons))
+
+
+@dataclasses.dataclass
+class Execution:
+    """What one executed trajectory produced.
+
+    Attributes:
+      priors: robot-side `Priors` recorded while executing (tcp as the wrist, anchor frame).
+      success: task success if the adapter can tell (simulator), else None (real arm).
+      info: timing and diagnostics (`t_start`, `t_end`, `duration_s`, `frames`, ...).
+    """
+
+    priors: Priors
+    success: bool | None
+    info: dict[str, Any] = dataclasses.field(default_factory=dict)
+
+
+@runtime_checkable
+class Adapter(Protocol):
+    """A robot that executes anchor-frame trajectories and records robot-side priors.
+
+    Use as a context manager: `with RealmanRM65(...) as robot: robot.execute(traj)`;
+    `__exit__` calls `stop()` on an exception and always `close()`.
+    """
+
+    def connect(self) -> None:
+        """Opens the link to the robot (idempotent)."""
+        ...
+
+    def validate(self, traj: jax.Array | np.ndarray) -> SafetyReport:
+        """Runs the shared safety checks on `traj [steps, 7]`; moves nothing."""
+        ...
+
+    def execute(self, traj: jax.Array | np.ndarray, layout: Any = None) -> Execution:
+        """Validates, then executes `traj [steps, 7]`; raises `SafetyError` if refused or faulted.
+
+        Args:
+          traj: `[steps, 7]` anchor-frame trajectory (metres, axis-angle, gripper in [0, 1]).
+          layout: the task layout (object position etc.) where the adapter needs it.
+        """
+        ...
+
+    def stop(self) -> None:
+        """Stops all motion as fast as the robot allows."""
+        ...
+
+    def close(self) -> None:
+        """Releases the link (idempotent)."""
+        ...
+
+    def __enter__(self) -> Adapter: ...
+
+    def __exit__(self, exc_type, exc, tb) -> None: ...
+
+
+class AdapterBase:
+    """Context-manager plumbing shared by concrete adapters (`connect` on enter)."""
+
+    def __enter__(self):
+        self.connect()
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        try:
+            if exc_type is not None:
+                self.stop()
+        finally:
+            self.close()

@@ -1,0 +1,269 @@
+"""Pre-motion safety checks shared by every adapter (see REALMAN.md, trusted control stacks).
+
+A trajectory `[steps, 7]` is in the anchor frame (robot origin: x forward, y left, z up): tcp
+position (metres), tcp rotation as axis-angle (radians), gripper command in [0, 1]; frames are
+`dt` seconds apart. Before anything moves, `check_trajectory` verifies, in order:
+
+1. shape `[steps >= 2, 7]` and finite values;
+2. tcp inside the workspace box (default: the task layouts of `cia_jax.tasks` plus their
+   motions, with a margin);
+3. gripper within [0, 1];
+4. success confidence (Eq. confidence) at or above the threshold (0.99), when given;
+5. IK feasibility within joint limits: damped least squares on `rm65.tcp_pose_in_origin`,
+   position and orientation, warm-started frame to frame from a start joint configuration
+   (the robot's current joints on hardware); residual below 5 mm and 3 deg at every frame;
+6. joint speed `|dq| / dt` within the vendor maxima `rm65.JOINT_SPEED_MAX`;
+7. frame-to-frame joint change within `rm65.PASS_THROUGH_MAX_STEP` (10 deg), beyond which the
+   controller's pass-through mode does not respond.
+
+The joint trajectory it returns is what a joint-space adapter would stream. The IK core is a
+jitted pure function, vmappable over trajectories (`solve_ik_batch`), so every elite of a
+TS-CEM iteration can be checked in one call.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from cia_jax.hardware.base import SafetyReport
+from cia_jax.priors.kinematics import axis_angle_to_matrix
+from cia_jax.sim import rm65
+from cia_jax.tasks import LAYOUT_RANGES
+
+DEG = np.pi / 180.0
+# Start joints (radians): the IK solution for the pose where the synthetic human demonstrations
+# start, tcp at about (0.205, -0.277, 0.05) m with rotation vector (-1.24, 1.25, -1.20).
+DEFAULT_START_Q = (-1.705, -0.683, -1.791, -1.634, 1.635, 0.661)
+
+
+def default_workspace(margin: float = 0.10) -> tuple[tuple[float, ...], tuple[float, ...]]:
+    """Axis-aligned tcp box `(low [3], high [3])` in the anchor frame, metres.
+
+    The union over tasks of where the hand must go (contact targets, the grasp lift, drawer
+    travel in both directions, the fridge handle's arc about its hinge, the wiping stroke),
+    grown by `margin` on every side.
+    """
+    lo, hi = np.full(3, np.inf), np.full(3, -np.inf)
+
+    def add(x, y, z):
+        for axis, rng in enumerate((x, y, z)):
+            lo[axis] = min(lo[axis], rng[0])
+            hi[axis] = max(hi[axis], rng[1])
+
+    for task, r in LAYOUT_RANGES.items():
+        if task == "grasp":
+            top = r["table_z"][1] + 2 * r["object_half"][1] + r["lift"][1]
+            add(r["object_x"], r["object_y"], (r["table_z"][0], top))
+        elif task in ("open_drawer", "close_drawer"):
+            sign = -1.0 if task == "open_drawer" else 1.0
+            x = (r["handle_x"][0], r["handle_x"][1])
+            moved = tuple(v + sign * r["travel"][1] for v in x)
+            add((min(x + moved), max(x + moved)), r["handle_y"], r["handle_z"])
+        elif task in ("open_fridge", "close_fridge"):
+            w, a = r["door_width"][1], r["angle"][1]
+            # Handle on a circle of radius w about the hinge at (x, y - w): x - w sin(a) at most.
+            x = (r["handle_x"][0] - w * np.sin(a), r["handle_x"][1])
+            y = (r["handle_y"][0] - w * (1.0 - np.cos(a)), r["handle_y"][1])
+            add(x, y, r["handle_z"])
+        elif task == "wipe":
+            s = r["stroke"][1]
+            add(r["board_x"], (r["board_y"][0] - s, r["board_y"][1] + s), (r["table_z"][0], 0.1))
+    return tuple(float(v) for v in lo - margin), tuple(float(v) for v in hi + margin)
+
+
+@dataclasses.dataclass(frozen=True)
+class SafetyConfig:
+    """Limits for `check_trajectory` (frozen, hashable; every field has a unit).
+
+    Attributes:
+      dt: seconds between trajectory frames (the adapter's streaming period).
+      workspace_low, workspace_high: tcp box in the anchor frame, metres.
+      start_q: `[6]` joints (radians) the IK warm-starts from; on hardware, the current joints.
+      pos_tol: IK position residual bound, metres (5 mm).
+      rot_tol: IK orientation residual bound, radians (3 deg).
+      joint_limit: `[6]` symmetric joint limits, radians.
+      joint_speed_max: `[6]` joint speed limits, rad/s.
+      max_step: largest joint change between frames, radians (pass-through limit, 10 deg).
+      min_confidence: success-confidence threshold (Eq. confidence), checked when given.
+      ik_iters_first: DLS iterations for frame 0 (from `start_q`, possibly far away).
+      ik_iters: DLS iterations per later frame (warm-started from the previous frame).
+      damping: DLS damping lambda (rad-metre units, squared in the normal equations).
+    """
+
+    dt: float = 0.02
+    workspace_low: tuple[float, ...] = dataclasses.field(
+        default_factory=lambda: default_workspace()[0]
+    )
+    workspace_high: tuple[float, ...] = dataclasses.field(
+        default_factory=lambda: default_workspace()[1]
+    )
+    start_q: tuple[float, ...] = DEFAULT_START_Q
+    pos_tol: float = 0.005
+    rot_tol: float = 3.0 * DEG
+    joint_limit: tuple[float, ...] = tuple(float(v) for v in rm65.JOINT_LIMIT)
+    joint_speed_max: tuple[float, ...] = tuple(float(v) for v in rm65.JOINT_SPEED_MAX)
+    max_step: float = float(rm65.PASS_THROUGH_MAX_STEP)
+    min_confidence: float = 0.99
+    ik_iters_first: int = 150
+    ik_iters: int = 12
+    damping: float = 0.03
+
+
+# --- IK core (pure JAX) ------------------------------------------------------------------------
+
+
+def _rot_error(r_target: jax.Array, r: jax.Array) -> jax.Array:
+    """`[3]` rotation vector taking `r` to `r_target` (log map of r_target r^T), anchor frame."""
+    re = r_target @ r.T
+    cos = jnp.clip((jnp.trace(re) - 1.0) * 0.5, -1.0, 1.0)
+    angle = jnp.arccos(cos)
+    vee = 0.5 * jnp.stack([re[2, 1] - re[1, 2], re[0, 2] - re[2, 0], re[1, 0] - re[0, 1]])
+    sin = jnp.sin(angle)
+    scale = jnp.where(sin > 1e-6, angle / jnp.maximum(sin, 1e-6), 1.0)
+    return vee * scale
+
+
+def _tcp_and_jacobian(q: jax.Array):
+    """TCP pose in the anchor frame and its `[6, 6]` geometric Jacobian (linear; angular)."""
+    p, r = rm65.link_transforms(q)
+    rb = jnp.asarray(rm65.BASE_ROT_IN_ORIGIN, q.dtype)
+    tcp_b = p[-1] + r[-1] @ jnp.asarray(rm65.TCP_IN_FLANGE, q.dtype)
+    axes = r[:, :, 2]  # joint i rotates about z of frame i (modified DH), base frame
+    jv = jnp.cross(axes, tcp_b[None, :] - p)  # [6, 3]
+    jac = jnp.concatenate([rb @ jv.T, rb @ axes.T], axis=0)
+    tcp = jnp.asarray(rm65.BASE_POS_IN_ORIGIN, q.dtype) + rb @ tcp_b
+    return tcp, rb @ r[-1], jac
+
+
+def _dls_solve(q, pos_t, rot_t, iters, damping, limit):
+    eye = jnp.eye(6, dtype=q.dtype)
+
+    def body(_, q):
+        p, r, jac = _tcp_and_jacobian(q)
+        err = jnp.concatenate([pos_t - p, _rot_error(rot_t, r)])
+        dq = jac.T @ jnp.linalg.solve(jac @ jac.T + damping**2 * eye, err)
+        dq = dq * jnp.minimum(1.0, 0.3 / jnp.maximum(jnp.max(jnp.abs(dq)), 1e-9))
+        return jnp.clip(q + dq, -limit, limit)
+
+    q = jax.lax.fori_loop(0, iters, body, q)
+    p, r, _ = _tcp_and_jacobian(q)
+    return q, jnp.linalg.norm(pos_t - p), jnp.linalg.norm(_rot_error(rot_t, r))
+
+
+def _solve_ik(pos, rotvec, q0, limit, iters_first, iters, damping):
+    rot = jax.vmap(axis_angle_to_matrix)(rotvec)
+    q_first, pe0, re0 = _dls_solve(q0, pos[0], rot[0], iters_first, damping, limit)
+
+    def step(q, target):
+        q, pe, re = _dls_solve(q, target[0], target[1], iters, damping, limit)
+        return q, (q, pe, re)
+
+    _, (qs, pe, re) = jax.lax.scan(step, q_first, (pos[1:], rot[1:]))
+    qs = jnp.concatenate([q_first[None], qs])
+    return qs, jnp.concatenate([pe0[None], pe]), jnp.concatenate([re0[None], re])
+
+
+solve_ik = jax.jit(_solve_ik, static_argnames=("iters_first", "iters"))
+solve_ik.__doc__ = """Damped least squares IK of a tcp trajectory, warm-started frame to frame.
+
+Args:
+  pos: `[T, 3]` tcp positions, anchor frame, metres.
+  rotvec: `[T, 3]` tcp rotations, axis-angle, anchor frame.
+  q0: `[6]` start joints (radians).
+  limit: `[6]` symmetric joint limits (radians); iterates are projected onto them.
+  iters_first, iters: DLS iterations for frame 0 and for each later frame (static).
+  damping: DLS damping.
+
+Returns:
+  `(q [T, 6] radians, pos_err [T] metres, rot_err [T] radians)`.
+"""
+# `solve_ik` vmapped over trajectories: `pos [B, T, 3], rotvec [B, T, 3]`, shared `q0`.
+solve_ik_batch = jax.jit(
+    jax.vmap(_solve_ik, in_axes=(0, 0, None, None, None, None, None)),
+    static_argnums=(4, 5),
+)
+
+
+# --- the checks (numpy at the edge) ------------------------------------------------------------
+
+
+def check_trajectory(
+    traj, config: SafetyConfig | None = None, confidence: float | None = None
+) -> SafetyReport:
+    """Runs every check on one trajectory; moves nothing.
+
+    Args:
+      traj: `[steps, 7]` anchor-frame trajectory (tcp pos metres, axis-angle, gripper [0, 1]).
+      config: limits (default `SafetyConfig()`).
+      confidence: success confidence of the trajectory (Eq. confidence); None skips check 4.
+
+    Returns:
+      `SafetyReport(ok, reasons, joints [steps, 6], info)`.
+    """
+    cfg = config or SafetyConfig()
+    traj = np.asarray(traj, np.float64)
+    if traj.ndim != 2 or traj.shape[1] != 7 or traj.shape[0] < 2:
+        return SafetyReport(False, [f"shape {list(traj.shape)}, expected [steps >= 2, 7]"],
+                            np.zeros((0, 6)))  # fmt: skip
+    steps = traj.shape[0]
+    if not np.all(np.isfinite(traj)):
+        bad = int(np.argmax(~np.isfinite(traj).all(axis=1)))
+        return SafetyReport(False, [f"non-finite value (NaN or inf) at frame {bad}"],
+                            np.zeros((steps, 6)))  # fmt: skip
+    reasons: list[str] = []
+    pos, rotvec, grip = traj[:, :3], traj[:, 3:6], traj[:, 6]
+    low, high = np.asarray(cfg.workspace_low), np.asarray(cfg.workspace_high)
+    outside = (pos < low) | (pos > high)
+    if outside.any():
+        f, a = np.argwhere(outside)[0]
+        reasons.append(
+            f"tcp leaves the workspace at frame {f}: {'xyz'[a]} = {pos[f, a]:.3f} m outside "
+            f"[{low[a]:.3f}, {high[a]:.3f}]"
+        )
+    if np.any((grip < 0.0) | (grip > 1.0)):
+        f = int(np.argmax((grip < 0.0) | (grip > 1.0)))
+        reasons.append(f"gripper command {grip[f]:.3f} outside [0, 1] at frame {f}")
+    if confidence is not None and not confidence >= cfg.min_confidence:
+        reasons.append(f"success confidence {confidence:.4f} below {cfg.min_confidence}")
+
+    limit = np.asarray(cfg.joint_limit)
+    q, pe, re = solve_ik(
+        jnp.asarray(pos, jnp.float32), jnp.asarray(rotvec, jnp.float32),
+        jnp.asarray(cfg.start_q, jnp.float32), jnp.asarray(limit, jnp.float32),
+        cfg.ik_iters_first, cfg.ik_iters, jnp.float32(cfg.damping),
+    )  # fmt: skip
+    q, pe, re = np.asarray(q, np.float64), np.asarray(pe), np.asarray(re)
+    infeasible = (pe > cfg.pos_tol) | (re > cfg.rot_tol)
+    if infeasible.any():
+        f = int(np.argmax(infeasible))
+        reasons.append(
+            f"IK infeasible within joint limits at frame {f}: residual {pe[f] * 1e3:.1f} mm, "
+            f"{re[f] / DEG:.1f} deg (bounds {cfg.pos_tol * 1e3:.0f} mm, "
+            f"{cfg.rot_tol / DEG:.0f} deg)"
+        )
+    dq = np.abs(np.diff(q, axis=0))
+    speed = dq / cfg.dt
+    ratio = speed / np.asarray(cfg.joint_speed_max)
+    if np.any(ratio > 1.0):
+        f, j = np.unravel_index(np.argmax(ratio), ratio.shape)
+        reasons.append(
+            f"joint {j + 1} speed {speed[f, j] / DEG:.0f} deg/s over the limit "
+            f"{cfg.joint_speed_max[j] / DEG:.0f} deg/s between frames {f} and {f + 1}"
+        )
+    if np.any(dq > cfg.max_step):
+        f, j = np.unravel_index(np.argmax(dq), dq.shape)
+        reasons.append(
+            f"joint {j + 1} jumps {dq[f, j] / DEG:.1f} deg between frames {f} and {f + 1} "
+            f"(pass-through limit {cfg.max_step / DEG:.0f} deg)"
+        )
+    info = {
+        "ik_pos_err_max_m": float(pe.max()),
+        "ik_rot_err_max_rad": float(re.max()),
+        "joint_step_max_rad": float(dq.max()),
+        "joint_speed_ratio_max": float(ratio.max()),
+    }
+    return SafetyReport(not reasons, reasons, q, info)

@@ -1,0 +1,146 @@
+"""TS-CEM: convergence (Python loop and lax.scan), numpy reference, no recompiles."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from cia_jax.adapt import tscem
+from cia_jax.adapt.tscem import TSCEM
+
+K, D = 5, 8
+
+
+def _problem(seed=0):
+    rng = np.random.default_rng(seed)
+    q, _ = np.linalg.qr(rng.normal(size=(D, D)))
+    directions = q[:K].astype(np.float32)  # orthonormal rows
+    v_init = rng.normal(size=D).astype(np.float32)
+    target = v_init + 1.3 * directions[2]
+    return jnp.asarray(directions), jnp.asarray(v_init), jnp.asarray(target)
+
+
+def _fitness(cand, target):
+    return -jnp.sum((cand - target) ** 2, axis=-1)
+
+
+def test_converges_python_loop():
+    directions, v_init, target = _problem()
+    strat = TSCEM(num_directions=K, popsize=64, num_elites=8)
+    state = strat.init(directions, v_init)
+    key = jax.random.PRNGKey(0)
+    for _ in range(12):
+        key, sub = jax.random.split(key)
+        cand, k, beta, state = strat.ask(state, sub)
+        state = strat.tell(state, k, beta, _fitness(cand, target))
+    assert int(jnp.round(state.mu_k)) == 2
+    assert abs(float(state.mu_beta) - 1.3) < 0.05
+    assert float(jnp.linalg.norm(state.mean_latent - target)) < 0.05
+    assert float(jnp.linalg.norm(state.best_latent - target)) < 0.1
+    assert int(state.generation) == 12
+    assert all(np.isfinite(np.asarray(x)) for x in (state.mu_k, state.sigma_k, state.mu_beta))
+
+
+def test_converges_under_scan_and_matches_loop():
+    directions, v_init, target = _problem(1)
+    strat = TSCEM(num_directions=K, popsize=64, num_elites=8, alpha=0.3)
+    state0 = strat.init(directions, v_init)
+    keys = jax.random.split(jax.random.PRNGKey(3), 15)
+
+    def step(state, key):
+        cand, k, beta, state = strat.ask(state, key)
+        fit = _fitness(cand, target)
+        return strat.tell(state, k, beta, fit), jnp.max(fit)
+
+    final, best_per_gen = jax.jit(lambda s: jax.lax.scan(step, s, keys))(state0)
+    assert int(jnp.round(final.mu_k)) == 2
+    assert abs(float(final.mu_beta) - 1.3) < 0.05
+    assert float(best_per_gen[-1]) > float(best_per_gen[0])
+    # The same keys in a Python loop give the same distribution (float tolerance).
+    state = state0
+    for key in keys:
+        state, _ = step(state, key)
+    np.testing.assert_allclose(float(state.mu_beta), float(final.mu_beta), atol=1e-5)
+    np.testing.assert_allclose(float(state.mu_k), float(final.mu_k), atol=1e-5)
+
+
+def _numpy_tell(mu_k, sig_k, mu_b, sig_b, k, beta, fitness, n_elite, alpha, floor_k, floor_b):
+    """Independent float64 reference: sort descending, take the first n_elite, refit."""
+    fitness = np.where(np.isfinite(fitness), fitness, -np.inf)
+    order = np.argsort(-fitness, kind="stable")[:n_elite]
+    ke, be = k[order].astype(np.float64), beta[order].astype(np.float64)
+    new = [
+        alpha * mu_k + (1 - alpha) * ke.mean(),
+        max(alpha * sig_k + (1 - alpha) * ke.std(), floor_k),
+        alpha * mu_b + (1 - alpha) * be.mean(),
+        max(alpha * sig_b + (1 - alpha) * be.std(), floor_b),
+    ]
+    return order, new
+
+
+@pytest.mark.parametrize("alpha", [0.0, 0.3])
+def test_tell_matches_numpy_reference(alpha):
+    directions, v_init, _ = _problem(2)
+    strat = TSCEM(num_directions=K, popsize=20, num_elites=5, alpha=alpha)
+    state = strat.init(directions, v_init)
+    cand, k, beta, _ = strat.ask(state, jax.random.PRNGKey(7))
+    rng = np.random.default_rng(0)
+    fitness = rng.normal(size=20).astype(np.float32)
+    fitness[3] = np.nan  # a refused execution ranks last
+    new_state = strat.tell(state, k, beta, jnp.asarray(fitness))
+    order, ref = _numpy_tell(
+        float(state.mu_k), float(state.sigma_k), float(state.mu_beta), float(state.sigma_beta),
+        np.asarray(k), np.asarray(beta), fitness, 5, alpha, strat.min_sigma_k,
+        strat.min_sigma_beta,
+    )  # fmt: skip
+    got = [new_state.mu_k, new_state.sigma_k, new_state.mu_beta, new_state.sigma_beta]
+    np.testing.assert_allclose(np.array(got, np.float64), ref, rtol=1e-5, atol=1e-6)
+    assert 3 not in order
+    assert int(new_state.best_k) == int(np.asarray(k)[order[0]])
+    np.testing.assert_allclose(float(new_state.best_beta), np.asarray(beta)[order[0]])
+    # Candidates are exactly v_init + beta * n_k with k an integer index in range.
+    kk = np.asarray(k)
+    assert kk.dtype == np.int32 and kk.min() >= 0 and kk.max() <= K - 1
+    ref_c = np.asarray(v_init)[None] + np.asarray(beta)[:, None] * np.asarray(directions)[kk]
+    np.testing.assert_allclose(np.asarray(cand), ref_c, rtol=1e-6, atol=1e-6)
+
+
+def test_sampling_statistics():
+    """k ~ round(N(mu_k, sigma_k)) clipped; beta ~ N(mu_beta, sigma_beta)."""
+    directions, v_init, _ = _problem(3)
+    strat = TSCEM(num_directions=K, popsize=4096, num_elites=5)
+    state = strat.init(directions, v_init).replace(
+        mu_k=jnp.float32(1.2), sigma_k=jnp.float32(0.7), mu_beta=jnp.float32(-0.4),
+        sigma_beta=jnp.float32(0.25),
+    )  # fmt: skip
+    _, k, beta, _ = strat.ask(state, jax.random.PRNGKey(11))
+    b = np.asarray(beta)
+    assert abs(b.mean() + 0.4) < 0.02 and abs(b.std() - 0.25) < 0.02
+    # Index probabilities against the rounded, clipped normal (scipy-free closed form).
+    from math import erf, sqrt
+
+    cdf = lambda x: 0.5 * (1 + erf((x - 1.2) / (0.7 * sqrt(2))))
+    edges = [-np.inf, 0.5, 1.5, 2.5, 3.5, np.inf]
+    expected = np.array([cdf(edges[i + 1]) - cdf(edges[i]) for i in range(K)])
+    observed = np.bincount(np.asarray(k), minlength=K) / k.shape[0]
+    np.testing.assert_allclose(observed, expected, atol=0.025)
+
+
+def test_second_call_compiles_nothing():
+    directions, v_init, target = _problem(4)
+    strat = TSCEM(num_directions=K, popsize=20, num_elites=5)
+    state = strat.init(directions, v_init)
+    cand, k, beta, state = strat.ask(state, jax.random.PRNGKey(0))
+    state = strat.tell(state, k, beta, _fitness(cand, target))
+    sizes = (tscem._ask._cache_size(), tscem._tell._cache_size(), tscem._init._cache_size())
+    # A new, equal strategy object (hash by value) and new values: no recompilation.
+    strat2 = TSCEM(num_directions=K, popsize=20, num_elites=5)
+    state2 = strat2.init(directions + 0.0, v_init * 2.0)
+    cand, k, beta, state2 = strat2.ask(state2, jax.random.PRNGKey(1))
+    strat2.tell(state2, k, beta, _fitness(cand, target))
+    assert (tscem._ask._cache_size(), tscem._tell._cache_size(), tscem._init._cache_size()) == sizes
+
+
+def test_bad_config_is_one_line_error():
+    with pytest.raises(ValueError, match="num_elites"):
+        TSCEM(num_directions=3, popsize=4, num_elites=5)
