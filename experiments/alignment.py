@@ -47,14 +47,32 @@ def load_or_make_data(task: str, n: int, seed: int, folder: Path):
     return videos
 
 
-def _parse_sets(items):
-    out = {}
+def _parse_sets(items) -> dict:
+    """`field=value` / `model.field=value` / `aug.field=value` overrides (JSON values)."""
+    out, nested = {}, {"model": {}, "aug": {}}
     for item in items or ():
         key, _, value = item.partition("=")
         if not value:
             raise SystemExit(f"--set {item!r}: expected field=value")
-        out[key] = json.loads(value) if value[:1] in "0123456789-[{tf" else value
-    return out
+        try:
+            parsed = json.loads(value)
+        except json.JSONDecodeError:
+            parsed = value
+        group, _, field = key.rpartition(".")
+        if group and group not in nested:
+            raise SystemExit(f"--set {item!r}: only model.* and aug.* fields are nested")
+        (nested[group] if group else out)[field] = parsed
+    return out, nested
+
+
+def make_config(quick: bool, task: str, sets) -> align_train.TrainConfig:
+    flat, nested = _parse_sets(sets)
+    cfg = align_train.get_config(quick=quick, task=task, **flat)
+    return dataclasses.replace(
+        cfg,
+        model=dataclasses.replace(cfg.model, **nested["model"]),
+        aug=dataclasses.replace(cfg.aug, **nested["aug"]),
+    )
 
 
 def aggregate(runs: dict[str, list[dict]]) -> dict[str, dict]:
@@ -139,6 +157,17 @@ def plot_alignment(cfg, workdir: Path, val_videos, path: Path) -> None:
     plt.close(fig)
 
 
+def _enable_compilation_cache() -> None:
+    """Seeds differ only in PRNG keys, so their programs are identical: reuse compilations."""
+    import os
+
+    import jax
+
+    path = os.environ.get("JAX_COMPILATION_CACHE_DIR", os.path.expanduser("~/.cache/cia_jax_xla"))
+    jax.config.update("jax_compilation_cache_dir", path)
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+
+
 def main(argv=None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("task")
@@ -146,15 +175,16 @@ def main(argv=None) -> dict:
     ap.add_argument("--seeds", type=int, default=3)
     ap.add_argument("--workdir", default=None)
     ap.add_argument("--methods", default=",".join(ALL_METHODS))
-    ap.add_argument("--set", action="append", help="TrainConfig field=value (JSON value)")
+    ap.add_argument("--set", action="append", help="TrainConfig override: [model.|aug.]field=value")
     args = ap.parse_args(argv)
+    _enable_compilation_cache()
     try:
         task = check_task(args.task)
         methods = [peers.get_method(m).name for m in args.methods.split(",") if m]
     except ValueError as e:
         sys.exit(str(e))
     workdir = Path(args.workdir or f"runs/alignment/{task}{'_quick' if args.quick else ''}")
-    base = align_train.get_config(quick=args.quick, task=task, **_parse_sets(args.set))
+    base = make_config(args.quick, task, args.set)
     videos = load_or_make_data(task, base.n_train + base.n_val, base.data_seed, workdir / "data")
     train_v, val_v = videos[: base.n_train], videos[base.n_train :]
     runs: dict[str, list[dict]] = {}

@@ -18,8 +18,10 @@ class RunConfig:
     align_steps: int = 600
     align_batch: int = 8
     # Imitate (TrajGAN)
-    gan_steps: int = 1500
+    gan_steps: int = 2000
     traj_steps: int = 64
+    directions: int = 6  # K semantic directions
+    substeps: int = 10  # physics steps (4 ms) per trajectory step
     # Adapt
     cem_population: int = 256  # candidates rolled out in MJX per iteration
     cem_executions: int = 20  # elite candidates sent to the robot per iteration (paper: 20)
@@ -27,6 +29,7 @@ class RunConfig:
     cem_iterations: int = 2
     trials: int = 30
     reward_demos: int = 4  # human demonstrations the reward is averaged over
+    quick: bool = False
 
 
 def get_config(task: str, quick: bool = False) -> RunConfig:
@@ -35,8 +38,8 @@ def get_config(task: str, quick: bool = False) -> RunConfig:
     cfg = RunConfig(task=task)
     if quick:
         cfg = dataclasses.replace(
-            cfg, n_videos=24, align_steps=60, gan_steps=300, cem_population=32, cem_executions=6,
-            cem_elites=3, trials=4, reward_demos=2,
+            cfg, n_videos=24, align_steps=60, gan_steps=400, cem_population=32, cem_executions=6,
+            cem_elites=3, trials=4, reward_demos=2, quick=True,
         )  # fmt: skip
     return cfg
 

@@ -86,6 +86,18 @@ def summarize(priors: list) -> str:
     )
 
 
+def enable_compilation_cache() -> None:
+    """Persistent XLA cache: MJX and the generators compile slowly on a laptop CPU; a second
+    run of the same config compiles nothing (override the folder with JAX_COMPILATION_CACHE_DIR)."""
+    import os
+
+    import jax
+
+    path = os.environ.get("JAX_COMPILATION_CACHE_DIR", os.path.expanduser("~/.cache/cia_jax/xla"))
+    jax.config.update("jax_compilation_cache_dir", path)
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+
+
 def main(argv: list[str] | None = None) -> int:
     args = _parser().parse_args(argv)
     if args.task not in TASKS:
@@ -108,6 +120,7 @@ def main(argv: list[str] | None = None) -> int:
         )
         return 2
     workdir = args.workdir or Path("runs") / args.task
+    enable_compilation_cache()
     t0 = time.time()
     try:
         priors, source = load_or_generate_priors(cfg, args.data)

@@ -62,7 +62,24 @@ def _rot_y(a):
 
 
 def _plan(task: str, key: jax.Array) -> dict:
-    """Task plan in the anchor frame, from a scene layout drawn as the robot's scenes are.
+    """Task plan of one demonstration: a layout drawn as the robot's scenes are, then the plan."""
+    from cia_jax.sim import scenes
+
+    return plan_from_layout(task, scenes.sample_layout(task, key), jax.random.fold_in(key, 7))
+
+
+def contact_tcp(task: str, layout) -> jax.Array:
+    """`[3]` tool position at contact for a scene layout (anchor frame): where the hand's tool
+    point must be when it closes on the layout's target (object centre, handle, board).
+
+    This turns the object position an RGBD calibration gives (the paper's VE) into the contact
+    point of a trajectory, C(tau), using the hand geometry the demonstrations share.
+    """
+    return plan_from_layout(task, layout, None)["contact"]
+
+
+def plan_from_layout(task: str, lay, key: jax.Array | None) -> dict:
+    """Task plan in the anchor frame for a scene layout (`cia_jax.sim.scenes.Layout`).
 
     The demonstrator's hand uses the same tool frame and grasp geometry as the robot hand
     (`cia_jax.sim.reference`: tool x = palm normal, z = fingers; the tool point sits where
@@ -72,15 +89,15 @@ def _plan(task: str, key: jax.Array) -> dict:
     """
     from cia_jax.sim import hand, reference, scenes
 
-    lay = scenes.sample_layout(task, key)
-    k = jax.random.split(jax.random.fold_in(key, 7), 6)
+    k = jax.random.split(jax.random.PRNGKey(0) if key is None else key, 6)
     z3 = jnp.zeros(3)
     plan = dict(
         lin=z3, osc=z3, hinge=jnp.array(0.0), closed=z3, width=jnp.array(0.0), angles=jnp.zeros(2),
         yaw_ratio=jnp.array(0.0), retreat_contact=jnp.array(0.0), marks=jnp.zeros((N_MARKS, 3)),
         wipe=jnp.array(0.0), attach=jnp.array(1.0), target=lay.target,
     )  # fmt: skip
-    slop = jax.random.normal(k[0], (3,)) * 0.003  # demonstrator imprecision at contact
+    # demonstrator imprecision at contact (none when planning for a robot: key None)
+    slop = jnp.zeros(3) if key is None else jax.random.normal(k[0], (3,)) * 0.003
     bar = jnp.float32(scenes.HANDLE_RADIUS)
     if task == "grasp":
         rot = _rot_y(np.pi / 2 + reference.GRASP_TILT)
@@ -199,10 +216,16 @@ def _arm_ik(targets_pos, targets_rot, offsets, base_pose):
     tool = jnp.asarray(kin.WRIST_TO_TOOL, jnp.float32)
     reg = jnp.array([8.0, 8.0, 8.0, 4.0, 0.3, 0.3, 0.5])[:, None] * jnp.ones((1, 3))
 
+    chain_off = offsets[_IK_JOINTS]
+
     def fk(params):
-        pose = base_pose.at[_IK_JOINTS - 1].set(params.reshape(7, 3))
-        pos, rot = kin.forward_kinematics(jnp.zeros(3), pose, offsets)
-        return c @ (pos[21] - pos[0]), c @ rot[21] @ c.T @ tool
+        # Only the pelvis -> right-wrist chain matters for the wrist (root rotation zeroed).
+        local = kin.axis_angle_to_matrix(params.reshape(7, 3))
+        pos, rot = jnp.zeros(3), jnp.eye(3)
+        for i in range(7):
+            pos = pos + rot @ chain_off[i]
+            rot = rot @ local[i]
+        return c @ pos, c @ rot @ c.T @ tool
 
     def residual(params, tp, tr, prev):
         p, r = fk(params)

@@ -1,0 +1,186 @@
+"""The host loop of Algorithm 1's adaptation phase, for one trial (one novel scene).
+
+1. Inversion: the scene's object position (the RGBD calibration's VE; in simulation the
+   layout) becomes the contact target of the tool point (`synthetic.contact_tcp`), and GAN
+   inversion gives `v_init` and the success confidence (rejected below the threshold).
+2. `no_iteration`: `G(v_init)` is executed on the adapter.
+3. Each TS-CEM iteration: `ask` many candidates, roll them out batched in MJX on the scene as
+   the host believes it to be, rank them by the IAAformer reward, send the best
+   `executions` of them to the adapter (after the shared safety checks), score the recorded
+   executions with the same reward, `tell` (refit on the elites of the *executed* ones, as
+   the paper does with real executions), and execute the policy of the iteration, the
+   best-rewarded execution so far `G(v_init + beta* n_k*)`: its success is the `iteration_i`
+   row. (Success flags are only recorded; nothing in the loop reads them.)
+
+Every execution goes to the `ExecutionLog` before the next one starts; a resumed trial reads
+recorded executions back instead of executing them again. The candidate draws depend only on
+the seeds and on recorded rewards, so a resumed trial replays the same plan.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from collections.abc import Callable
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from cia_jax.adapt.log import ExecutionLog
+from cia_jax.adapt.reward import alignment_fitness
+from cia_jax.adapt.tscem import TSCEM
+from cia_jax.align.model import IAAConfig
+from cia_jax.hardware.base import SafetyError
+from cia_jax.priors.format import Priors, pad_batch, priors_from_arrays
+from cia_jax.trajgan import inversion
+from cia_jax.trajgan.train import generate
+
+
+@dataclasses.dataclass(frozen=True)
+class AdaptConfig:
+    """Adaptation settings (paper defaults where it gives them)."""
+
+    population: int = 256  # candidates per iteration rolled out in MJX
+    executions: int = 20  # best simulated candidates sent to the robot (paper: R = 20)
+    elites: int = 5  # elites of the executed ones that refit the distribution (paper: 5)
+    iterations: int = 2
+    directions: int = 6  # K semantic directions
+    init_sigma_beta: float = 1.0
+    min_confidence: float = 0.99
+    n_demos: int = 4
+    restarts: int = 8
+
+
+@dataclasses.dataclass
+class Learned:
+    """What the learning phase produced (host-side bundle)."""
+
+    iaa_params: dict
+    iaa_config: IAAConfig
+    gan_params: object
+    directions: jax.Array  # [K, 8]
+    z_human: jax.Array  # [H, T, D]
+    mask_human: jax.Array  # [H, T]
+
+
+def _priors_from_record(rec: dict) -> Priors:
+    arrays = {k: np.asarray(v, np.float32) for k, v in rec["priors"].items()}
+    return priors_from_arrays(arrays, f"execution {rec['id']}")
+
+
+def _priors_to_record(p: Priors) -> dict:
+    keys = ("wrist_pos", "wrist_rot", "keypoints_2d", "contact", "object_box")
+    m = np.asarray(p.mask)
+    return {k: np.asarray(getattr(p, k))[m].round(5) for k in keys}
+
+
+class TrialRunner:
+    """Runs trials of one task against one adapter, logging every execution.
+
+    Args:
+      task: task name.
+      learned: the learning phase's outputs.
+      cfg: `AdaptConfig`.
+      simulate: `fn(layouts [B], trajs [B, steps, 7]) -> (Priors [B, T], success [B])`, the
+        batched MJX rollout on the host's belief of the scene.
+      adapter: an `Adapter` (`execute(traj, layout=...) -> Execution`).
+      contact_target: `fn(layout) -> [3]` tool position at contact (the inversion's target).
+      log: the `ExecutionLog`.
+      progress: `fn(str)` for progress lines.
+    """
+
+    def __init__(self, task, learned: Learned, cfg: AdaptConfig, simulate: Callable, adapter, contact_target: Callable,
+                 log: ExecutionLog, progress: Callable[[str], None] = print):  # fmt: skip
+        self.task, self.learned, self.cfg = task, learned, cfg
+        self.simulate, self.adapter, self.contact_target = simulate, adapter, contact_target
+        self.log, self.progress = log, progress
+        self.strategy = TSCEM(
+            num_directions=int(learned.directions.shape[0]),
+            popsize=cfg.population,
+            num_elites=cfg.elites,
+            init_sigma_beta=cfg.init_sigma_beta,
+        )
+        self.exec_strategy = dataclasses.replace(self.strategy, popsize=cfg.executions)
+        self._gen = jax.jit(jax.vmap(lambda v: generate(learned.gan_params, v)))
+
+    # -- pieces -------------------------------------------------------------------------
+    def fitness(self, robot: Priors, key: jax.Array) -> np.ndarray:
+        lr = self.learned
+        f = alignment_fitness(lr.iaa_params, robot, lr.z_human, lr.mask_human, key, lr.iaa_config, self.cfg.n_demos)
+        return np.asarray(f)
+
+    def execute(self, rec_id: str, kind: str, traj: np.ndarray, layout, key, extra: dict) -> dict:
+        """Executes (or reads back) one trajectory; returns its log record."""
+        rec = self.log.get(rec_id)
+        if rec is not None:
+            return rec
+        t0 = time.time()
+        record = {"id": rec_id, "kind": kind, "trajectory": np.asarray(traj).round(5), **extra}
+        try:
+            ex = self.adapter.execute(np.asarray(traj), layout=layout)
+        except SafetyError as e:
+            record.update(rejected=str(e), reward=None, success=False, priors=None, seconds=time.time() - t0)
+            return self.log.append(record)
+        robot = pad_batch([ex.priors])
+        reward = float(self.fitness(robot, key)[0])
+        record.update(rejected=None, reward=reward, success=bool(ex.success) if ex.success is not None else None,
+                      priors=_priors_to_record(ex.priors), seconds=time.time() - t0,
+                      info={k: v for k, v in ex.info.items() if isinstance(v, int | float | str | bool)})  # fmt: skip
+        return self.log.append(record)
+
+    # -- one trial -------------------------------------------------------------------------
+    def run_trial(self, trial: int, layout, key: jax.Array) -> dict:
+        """Adapts to one scene; returns `{"confidence", "no_iteration", "iteration_1", ...}`."""
+        cfg, lr = self.cfg, self.learned
+        k_inv, k_cem = jax.random.split(jax.random.fold_in(key, trial))
+        target = jnp.asarray(self.contact_target(layout))[None]
+        inv = inversion.invert(lr.gan_params, target, k_inv, restarts=cfg.restarts)
+        v_init = inv.v[0]
+        conf = float(inv.confidence[0])
+        out = {"trial": trial, "confidence": conf, "inversion_error_m": float(inv.loss[0])}
+        if conf < cfg.min_confidence:
+            self.progress(f"  trial {trial}: rejected by inversion (confidence {conf:.3f} < {cfg.min_confidence})")
+            out.update(rejected=True, **{name: False for name in self.row_names()})
+            return out
+        traj0 = np.asarray(self._gen(v_init[None])[0])
+        rec = self.execute(f"t{trial:03d}/init", "policy", traj0, layout, jax.random.fold_in(k_cem, 0),
+                           {"trial": trial, "iteration": 0})  # fmt: skip
+        out["no_iteration"] = bool(rec["success"])
+        state = self.strategy.init(lr.directions, v_init)
+        for it in range(1, cfg.iterations + 1):
+            k_it = jax.random.fold_in(k_cem, it)
+            k_ask, k_rew_sim, k_rew = jax.random.split(k_it, 3)
+            latents, kk, beta, state = self.strategy.ask(state, k_ask)
+            trajs = self._gen(latents)
+            layouts = jax.tree.map(lambda x: jnp.broadcast_to(x, (cfg.population, *jnp.shape(x))), layout)
+            robot, _ = self.simulate(layouts, trajs)
+            sim_fit = self.fitness(robot, k_rew_sim)
+            order = np.argsort(-np.nan_to_num(sim_fit, nan=-np.inf))[: cfg.executions]
+            fits = []
+            for j, c in enumerate(order):
+                r = self.execute(f"t{trial:03d}/i{it}/e{j:03d}", "candidate", np.asarray(trajs[c]), layout, k_rew,
+                                 {"trial": trial, "iteration": it, "k": int(kk[c]), "beta": float(beta[c]),
+                                  "sim_reward": float(sim_fit[c])})  # fmt: skip
+                fits.append(-np.inf if r["reward"] is None else r["reward"])
+            kk_e = jnp.asarray([int(kk[c]) for c in order])
+            beta_e = jnp.asarray([float(beta[c]) for c in order])
+            state = self.exec_strategy.tell(state, kk_e, beta_e, jnp.asarray(fits, jnp.float32))
+            # The policy after this iteration: the best-rewarded execution so far (the reward is
+            # the only success signal the method has; the refit mean can fall between elites
+            # of different directions).
+            k_pol, b_pol = int(state.best_k), float(state.best_beta)
+            v_pol = v_init + b_pol * lr.directions[k_pol]
+            trajp = np.asarray(self._gen(v_pol[None])[0])
+            rec = self.execute(f"t{trial:03d}/i{it}/policy", "policy", trajp, layout, k_rew,
+                               {"trial": trial, "iteration": it, "k": k_pol, "beta": b_pol})  # fmt: skip
+            out[f"iteration_{it}"] = bool(rec["success"])
+            best = max(fits) if fits else float("nan")
+            self.progress(
+                f"  trial {trial} iter {it}: executed {len(order)} elites (best reward {best:.3f}), "
+                f"policy k={k_pol} beta={b_pol:+.2f} success={rec['success']}"
+            )
+        return out
+
+    def row_names(self) -> list[str]:
+        return ["no_iteration"] + [f"iteration_{i}" for i in range(1, self.cfg.iterations + 1)]

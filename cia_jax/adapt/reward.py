@@ -1,0 +1,59 @@
+"""The alignment reward (Eq. reward): how well a robot execution aligns with human demos.
+
+`Rew = sum_t || z^r_t - z_hat^h_t ||^2`, `z_hat^h_t` the nearest-neighbour frame of `z^r_t` in a
+randomly chosen human demonstration, computed on IAAformer embeddings. We use the per-frame
+mean (`cia_jax.align.selection.alignment_distance`, length-independent) averaged over several
+randomly chosen demonstrations, and return `fitness = -distance` (higher is better), the
+convention of `cia_jax.adapt.tscem`.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import jax
+import jax.numpy as jnp
+
+from cia_jax.align.model import IAAConfig, embed
+from cia_jax.align.selection import alignment_distance
+from cia_jax.priors.format import Priors
+
+
+@functools.partial(jax.jit, static_argnames=("config",))
+def embed_batch(params: dict, priors: Priors, config: IAAConfig) -> jax.Array:
+    """`[B, T, D]` embeddings of a padded batch of priors `[B, T, ...]`."""
+    return jax.vmap(embed, in_axes=(None, 0, None))(params, priors, config)
+
+
+@functools.partial(jax.jit, static_argnames=("config", "n_demos"))
+def alignment_fitness(
+    params: dict,
+    robot: Priors,
+    z_human: jax.Array,
+    mask_human: jax.Array,
+    key: jax.Array,
+    config: IAAConfig,
+    n_demos: int = 4,
+) -> jax.Array:
+    """Fitness `[B]` of robot executions `robot [B, T, ...]` against human embeddings.
+
+    Args:
+      params: IAAformer parameters.
+      robot: padded batch of robot priors (tcp as the wrist, `K = 1`).
+      z_human: `[H, T_h, D]` embeddings of the human demonstrations; `mask_human` `[H, T_h]`.
+      key: picks the `n_demos` demonstrations (the same ones for every execution of a call, so
+        that candidates of one iteration are ranked on equal terms).
+      config: the IAAformer config (static).
+      n_demos: demonstrations averaged over (static).
+
+    Returns:
+      `[B]` negated mean alignment distance (in `[-4, 0]`; higher is better).
+    """
+    idx = jax.random.choice(key, z_human.shape[0], (n_demos,), replace=n_demos > z_human.shape[0])
+    z_r = embed_batch(params, robot, config)
+
+    def one(z, m):
+        d = jax.vmap(alignment_distance, in_axes=(None, 0, None, 0))(z, z_human[idx], m, mask_human[idx])
+        return -jnp.mean(d)
+
+    return jax.vmap(one)(z_r, robot.mask)

@@ -1,0 +1,13 @@
+"""The README's composition example runs as written."""
+
+import re
+from pathlib import Path
+
+
+def test_readme_example_runs(capsys):
+    text = (Path(__file__).parents[1] / "README.md").read_text()
+    blocks = re.findall(r"```python\n(.*?)```", text, flags=re.S)
+    assert blocks, "README has no python example"
+    exec(compile(blocks[0], "README.md", "exec"), {})
+    out = capsys.readouterr().out.split()
+    assert len(out) >= 2 and float(out[0]) > 0 and -1 <= float(out[1]) <= 1
