@@ -68,3 +68,22 @@ def check_task(name: str) -> str:
 # Where every demonstration starts and the robot's trajectories begin: the hand in front of
 # the right hip, palm down, fingers forward (anchor frame, metres).
 HOME_RANGES = {"x": (0.16, 0.22), "y": (-0.30, -0.24), "z": (0.02, 0.08)}
+
+
+# Tasks whose contact is made with an open hand: the trajectory's 7th channel (the human
+# contact state, Sec. 3.4) is then not a closing command for the robot hand.
+OPEN_HAND_TASKS = ("wipe",)
+
+
+def robot_command(task: str, traj):
+    """The trajectory the robot receives for `traj [..., steps, 7]`: the same, except that
+    for open-hand tasks (wiping) the hand command is held open (0)."""
+    if task in OPEN_HAND_TASKS:
+        return traj.at[..., 6].set(0.0) if hasattr(traj, "at") else _np_open(traj)
+    return traj
+
+
+def _np_open(traj):
+    out = traj.copy()
+    out[..., 6] = 0.0
+    return out

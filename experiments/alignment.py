@@ -28,6 +28,7 @@ from cia_jax.tasks import check_task
 
 METRICS = ("phase_class", "phase_progression", "kendalls_tau")
 TABLE_III = ("iaa_w631", "iaa_w551", "iaa")  # (0.6,0.3,0.01), (0.5,0.5,0.01), (0.3,0.6,0.01)
+PRIMARY = ("iaa", "tcc")  # the acceptance comparison, always over --seeds
 ALL_METHODS = tuple(dict.fromkeys(peers.TABLE_II + TABLE_III + peers.TABLE_IV))
 
 
@@ -97,14 +98,17 @@ def _row(task: str, name: str, agg: dict, first: bool) -> str:
         f"{agg['phase_progression']['mean']:.4f} ± {agg['phase_progression']['std']:.4f}",
         f"{agg['kendalls_tau']['mean']:.4f} ± {agg['kendalls_tau']['std']:.4f}",
     ]
+    cells.append(str(agg["seeds"]))
     return f"| {task if first else ''} | {m.label} | {m.input_type} | " + " | ".join(cells) + " |"
 
 
-def tables_markdown(task: str, agg: dict, seeds: int) -> str:
-    """Markdown in the layout of Tables II, III and IV (mean ± std over seeds)."""
-    head = "| Task | Method | Input Type | Phase Class (%) | Phase Progression | Kendall's Tau |"
-    rule = "| --- | --- | --- | --- | --- | --- |"
-    lines = [f"Held-out synthetic videos of `{task}`, mean ± std over {seeds} seeds.", ""]
+def tables_markdown(task: str, agg: dict) -> str:
+    """Markdown in the layout of Tables II, III and IV (mean ± std over seeds, n = seeds)."""
+    head = (
+        "| Task | Method | Input Type | Phase Class (%) | Phase Progression | Kendall's Tau | n |"
+    )
+    rule = "| --- | --- | --- | --- | --- | --- | --- |"
+    lines = [f"Held-out synthetic videos of `{task}`, mean ± std over n training seeds.", ""]
     for title, names in (
         ("Table II: comparison with prior temporal alignment methods", peers.TABLE_II),
         ("Table III: loss coefficients (gamma_tcc, gamma_hic, gamma_mon)", TABLE_III),
@@ -173,6 +177,9 @@ def main(argv=None) -> dict:
     ap.add_argument("task")
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--seeds", type=int, default=3)
+    ap.add_argument(
+        "--peer-seeds", type=int, default=None, help="seeds of the methods other than iaa/tcc"
+    )
     ap.add_argument("--workdir", default=None)
     ap.add_argument("--methods", default=",".join(ALL_METHODS))
     ap.add_argument("--set", action="append", help="TrainConfig override: [model.|aug.]field=value")
@@ -189,7 +196,8 @@ def main(argv=None) -> dict:
     train_v, val_v = videos[: base.n_train], videos[base.n_train :]
     runs: dict[str, list[dict]] = {}
     for name in methods:
-        for seed in range(args.seeds):
+        n_seeds = args.seeds if name in PRIMARY or args.peer_seeds is None else args.peer_seeds
+        for seed in range(n_seeds):
             cfg = dataclasses.replace(base, method=name, seed=seed)
             run_dir = workdir / name / f"seed{seed}"
             done = run_dir / "eval.json"
@@ -212,7 +220,7 @@ def main(argv=None) -> dict:
     if "iaa" in methods:
         cfg = dataclasses.replace(base, method="iaa", seed=0)
         plot_alignment(cfg, workdir / "iaa" / "seed0", val_v, workdir / "fig8_alignment.png")
-    print(tables_markdown(task, agg, args.seeds))
+    print(tables_markdown(task, agg))
     return out
 
 

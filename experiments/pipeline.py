@@ -48,7 +48,7 @@ def learn_stage(cfg, priors: list, workdir: Path):
     from cia_jax.align import train as align_train
     from cia_jax.priors.format import pad_batch
     from cia_jax.trajgan import directions as tdir
-    from cia_jax.trajgan import train as gan_train
+    from cia_jax.trajgan.train import train as train_gan
     from cia_jax.trajgan.data import trajectories_from_priors
     from cia_jax.trajgan.model import TrajGANConfig
 
@@ -63,7 +63,7 @@ def learn_stage(cfg, priors: list, workdir: Path):
     gcfg = dataclasses.replace(gcfg, steps=cfg.traj_steps)
     data = trajectories_from_priors(priors, cfg.traj_steps)
     _say(f"[learn] TrajGAN: {gcfg.num_steps} steps on {data.shape[0]} trajectories of {cfg.traj_steps} steps")
-    gan = gan_train.train(gcfg, data, jax.random.PRNGKey(cfg.seed + 1), workdir=workdir / "trajgan")
+    gan = train_gan(gcfg, data, jax.random.PRNGKey(cfg.seed + 1), workdir=workdir / "trajgan")
     dirs = tdir.semantic_directions(tdir.fc_matrix(gan), cfg.directions)
     batch = pad_batch(priors)
     z = embed_batch(state.params, batch, mcfg)

@@ -33,6 +33,8 @@ from cia_jax.adapt.tscem import TSCEM
 from cia_jax.align.model import IAAConfig
 from cia_jax.hardware.base import SafetyError
 from cia_jax.priors.format import Priors, pad_batch, priors_from_arrays
+from cia_jax.priors.kinematics import unwrap_axis_angle
+from cia_jax.tasks import robot_command
 from cia_jax.trajgan import inversion
 from cia_jax.trajgan.train import generate
 
@@ -106,7 +108,10 @@ class TrialRunner:
 
     # -- pieces -------------------------------------------------------------------------
     def fitness(self, robot: Priors, key: jax.Array) -> np.ndarray:
+        """Alignment fitness `[B]` of a padded batch of robot priors (rotations unwrapped in
+        time, as the human priors are)."""
         lr = self.learned
+        robot = robot.replace(wrist_rot=jax.vmap(unwrap_axis_angle)(robot.wrist_rot))
         f = alignment_fitness(lr.iaa_params, robot, lr.z_human, lr.mask_human, key, lr.iaa_config, self.cfg.n_demos)
         return np.asarray(f)
 
@@ -118,7 +123,7 @@ class TrialRunner:
         t0 = time.time()
         record = {"id": rec_id, "kind": kind, "trajectory": np.asarray(traj).round(5), **extra}
         try:
-            ex = self.adapter.execute(np.asarray(traj), layout=layout)
+            ex = self.adapter.execute(robot_command(self.task, np.asarray(traj)), layout=layout)
         except SafetyError as e:
             record.update(rejected=str(e), reward=None, success=False, priors=None, seconds=time.time() - t0)
             return self.log.append(record)
@@ -154,7 +159,7 @@ class TrialRunner:
             latents, kk, beta, state = self.strategy.ask(state, k_ask)
             trajs = self._gen(latents)
             layouts = jax.tree.map(lambda x: jnp.broadcast_to(x, (cfg.population, *jnp.shape(x))), layout)
-            robot, _ = self.simulate(layouts, trajs)
+            robot, _ = self.simulate(layouts, robot_command(self.task, trajs))
             sim_fit = self.fitness(robot, k_rew_sim)
             order = np.argsort(-np.nan_to_num(sim_fit, nan=-np.inf))[: cfg.executions]
             fits = []

@@ -45,7 +45,7 @@ def _derive(global_orient, body_pose, transl, offsets, focal, center):
         global_orient, body_pose, transl
     )
     kp = kin.project(joints, focal, center)[:, _KEYPOINT_ORDER]
-    return wrist_pos, wrist_rot, kp
+    return wrist_pos, kin.unwrap_axis_angle(wrist_rot), kp
 
 
 def _check(arrays: dict, where: str, key: str, shape: tuple) -> np.ndarray:

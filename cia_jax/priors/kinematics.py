@@ -202,3 +202,26 @@ def look_at(eye: jax.Array, target: jax.Array, up: jax.Array) -> jax.Array:
 
 
 retarget_sequence = jax.jit(jax.vmap(retarget, in_axes=(0, 0, None)))
+
+
+def unwrap_axis_angle(aa: jax.Array) -> jax.Array:
+    """Makes an axis-angle sequence `[T, 3]` continuous in time.
+
+    `matrix_to_axis_angle` returns angles in [0, pi], so a rotation near pi (a hand pointing
+    its fingers down has one) flips between `+pi n` and `-pi n` from frame to frame, and
+    anything that interpolates or learns the sequence sees jumps of 2 pi. Each frame keeps
+    whichever of `theta n` and `(theta - 2 pi) n` (the same rotation) is nearer the previous
+    frame, starting from frame 0 as given. Rodrigues' formula accepts any angle, so the result
+    is a valid rotation vector of every frame.
+    """
+
+    def step(prev, x):
+        theta = jnp.linalg.norm(x)
+        axis = x / jnp.maximum(theta, 1e-9)
+        cands = jnp.stack([x, axis * (theta - 2 * jnp.pi), axis * (theta + 2 * jnp.pi)])
+        best = cands[jnp.argmin(jnp.linalg.norm(cands - prev, axis=1))]
+        best = jnp.where(theta < 1e-9, x, best)
+        return best, best
+
+    _, out = jax.lax.scan(step, aa[0], aa)
+    return out

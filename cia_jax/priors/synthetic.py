@@ -31,8 +31,6 @@ TASKS = task_defs.TASKS
 FPS = 30.0
 T_MAX = 150  # static frame budget; real lengths vary (about 60-140 frames)
 N_PHASES = 4  # 0 approach, 1 reach and close, 2 manipulate, 3 retreat / hold
-_SEG_PHASE = np.array([0, 1, 1, 2, 3])
-_SEG_CONTACT = np.array([0.0, 0.0, 1.0, 1.0, 0.0])
 _IK_JOINTS = np.array([3, 6, 9, 14, 17, 19, 21])  # spine1-3, r_collar, r_shoulder, r_elbow, r_wrist
 _KEYPOINT_ORDER = np.array([21] + [j for j in range(22) if j != 21])  # index 0 = right wrist
 EXTRA_KEYS = ("target", "contact_point")
@@ -56,9 +54,8 @@ def _box_corners(center, half):
     return center + signs * half
 
 
-def _rot_y(a):
-    c, s = jnp.cos(a), jnp.sin(a)
-    return jnp.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+REF_SAMPLES = 121  # resolution of the task motion the demonstrator follows
+N_WARP = 6  # time-warp segments
 
 
 def _plan(task: str, key: jax.Array) -> dict:
@@ -70,79 +67,64 @@ def _plan(task: str, key: jax.Array) -> dict:
 
 def contact_tcp(task: str, layout) -> jax.Array:
     """`[3]` tool position at contact for a scene layout (anchor frame): where the hand's tool
-    point must be when it closes on the layout's target (object centre, handle, board).
+    point is when it closes on (or first presses) the layout's target.
 
     This turns the object position an RGBD calibration gives (the paper's VE) into the contact
-    point of a trajectory, C(tau), using the hand geometry the demonstrations share.
+    point C(tau) of a trajectory, using the hand geometry the demonstrations share with the
+    robot hand.
     """
-    return plan_from_layout(task, layout, None)["contact"]
+    plan = plan_from_layout(task, layout, None)
+    i = jnp.argmax(plan["ref_contact"] > 0.5)
+    return plan["ref"][i, :3]
 
 
 def plan_from_layout(task: str, lay, key: jax.Array | None) -> dict:
     """Task plan in the anchor frame for a scene layout (`cia_jax.sim.scenes.Layout`).
 
-    The demonstrator's hand uses the same tool frame and grasp geometry as the robot hand
-    (`cia_jax.sim.reference`: tool x = palm normal, z = fingers; the tool point sits where
-    the palm encloses an object of the layout's size), so that the relative wrist motion is
-    the one a robot would need in that scene (Sec. 3.1's premise). The manipulated point
-    (object centre, handle, board centre) follows `handle(u)` for manipulation progress u.
+    The demonstrator's hand performs the task-shaped motion (approach, contact, manipulate,
+    retreat) that a hand of the robot hand's geometry needs in this layout: the scripted
+    motion of `cia_jax.sim.reference` (tool x = palm normal, z = fingers), sampled at
+    `REF_SAMPLES` points of normalised time. Human timing (warps, pauses), the approach from
+    the rest pose, embodiment, viewpoint and noise are added by `_render`. Contact is the
+    closed hand, or for wiping the fingertips on the board.
     """
-    from cia_jax.sim import hand, reference, scenes
+    from cia_jax.sim import reference, scenes
 
     k = jax.random.split(jax.random.PRNGKey(0) if key is None else key, 6)
-    z3 = jnp.zeros(3)
-    plan = dict(
-        lin=z3, osc=z3, hinge=jnp.array(0.0), closed=z3, width=jnp.array(0.0), angles=jnp.zeros(2),
-        yaw_ratio=jnp.array(0.0), retreat_contact=jnp.array(0.0), marks=jnp.zeros((N_MARKS, 3)),
-        wipe=jnp.array(0.0), attach=jnp.array(1.0), target=lay.target,
-    )  # fmt: skip
-    # demonstrator imprecision at contact (none when planning for a robot: key None)
+    ref = reference.reference_trajectory(task, lay, REF_SAMPLES)
+    # demonstrator imprecision (none when planning for a robot: key None)
     slop = jnp.zeros(3) if key is None else jax.random.normal(k[0], (3,)) * 0.003
-    bar = jnp.float32(scenes.HANDLE_RADIUS)
+    ref = ref.at[:, :3].add(slop)
+    if task == "wipe":
+        z = ref[:, 2]
+        contact = (z < z.min() + 0.008).astype(jnp.float32)
+    else:
+        contact = (ref[:, 6] > 0.5).astype(jnp.float32)
+    z3 = jnp.zeros(3)
+    plan = dict(ref=ref, ref_contact=contact, target=lay.target, hinge=jnp.array(0.0), hinge_pos=z3,
+                angles=jnp.zeros(2), attach=jnp.zeros(3), marks=jnp.zeros((N_MARKS, 3)), wipe=jnp.array(0.0))  # fmt: skip
     if task == "grasp":
-        rot = _rot_y(np.pi / 2 + reference.GRASP_TILT)
-        off = reference.grasp_offset(lay.half)
-        plan.update(rot=rot, off=off, lin=jnp.stack([0.0, 0.0, lay.lift]), retreat=z3,
-                    retreat_contact=jnp.array(1.0), corners=_box_corners(lay.target, lay.half))  # fmt: skip
-        pre_delta = -0.06 * rot[:, 0] + jnp.array([0.0, 0.0, 0.03])
+        plan.update(attach=jnp.ones(3), corners=_box_corners(lay.target, lay.half))
     elif task in ("open_drawer", "close_drawer"):
-        rot = jnp.asarray(reference.PALM_DOWN, jnp.float32)
-        sign = -1.0 if task == "open_drawer" else 1.0
         face = _box_corners(lay.target + jnp.array([scenes.HANDLE_STANDOFF, 0.0, 0.0]), jnp.array([0.005, 0.15, 0.07]))
-        plan.update(rot=rot, off=reference.grasp_offset(bar), lin=jnp.stack([sign * (lay.travel + 0.015), 0.0, 0.0]),
-                    retreat=jnp.array([0.0, 0.0, 0.06]), corners=face)  # fmt: skip
-        pre_delta = jnp.array([0.0, 0.0, 0.07])
+        plan.update(attach=jnp.array([1.0, 0.0, 0.0]), corners=face)
     elif task in ("open_fridge", "close_fridge"):
         closed = scenes.closed_handle_pos(task, lay)
         a0 = lay.angle if task == "close_fridge" else jnp.float32(0.0)
-        a1 = jnp.float32(-0.03) if task == "close_fridge" else lay.angle
+        a1 = jnp.float32(0.0) if task == "close_fridge" else lay.angle
         hinge = closed + jnp.stack([scenes.HANDLE_STANDOFF, -lay.door_width, 0.0])
-        rot = _rz(reference.FRIDGE_YAW_RATIO * a0) @ jnp.asarray(reference.PALM_LEFT, jnp.float32)
         door = jnp.array([[dx, dy, dz] for dx in (0.0, 0.03) for dy in (0.0, 1.0) for dz in (-1.0, 1.0)])
         door = hinge + door * jnp.stack([1.0, lay.door_width + 0.03, 0.3]) + jnp.stack([0.0, 0.0, closed[2] - hinge[2]])
         door = jax.vmap(lambda c: hinge + _rz(a0) @ (c - hinge))(door)
-        plan.update(rot=rot, off=reference.grasp_offset(bar), hinge=jnp.array(1.0), closed=closed,
-                    width=lay.door_width, angles=jnp.stack([a0, a1]), yaw_ratio=jnp.float32(reference.FRIDGE_YAW_RATIO),
-                    corners=door, hinge_pos=hinge)  # fmt: skip
-        end_rot = _rz(reference.FRIDGE_YAW_RATIO * a1) @ jnp.asarray(reference.PALM_LEFT, jnp.float32)
-        plan["retreat"] = -0.07 * end_rot[:, 0]
-        pre_delta = -0.07 * rot[:, 0]
+        plan.update(hinge=jnp.array(1.0), hinge_pos=hinge, angles=jnp.stack([a0, a1]), corners=door)
     elif task == "wipe":
-        rot = jnp.asarray(reference.PALM_DOWN, jnp.float32)
-        press = jnp.stack([0.0, 0.0, -(hand.PALM_HALF[0] - 0.004)])  # tcp 4 mm into the board
         marks = jnp.concatenate([lay.marks, jnp.full((N_MARKS, 1), lay.target[2])], axis=1)
-        plan.update(rot=rot, off=rot.T @ press, osc=jnp.stack([0.0, lay.stroke + 0.03, 0.0]), retreat=jnp.array([0.0, 0.0, 0.06]),
-                    marks=marks, wipe=jnp.array(1.0), attach=jnp.array(0.0),
-                    corners=_box_corners(lay.target, jnp.asarray(scenes.BOARD_HALF)))  # fmt: skip
-        pre_delta = jnp.array([0.0, 0.0, 0.06])
+        plan.update(marks=marks, wipe=jnp.array(1.0), corners=_box_corners(lay.target, jnp.asarray(scenes.BOARD_HALF)))
     else:
         raise ValueError(f"unknown task '{task}'; valid tasks: {', '.join(TASKS)}")
-    plan.setdefault("hinge_pos", z3)
-    plan["contact"] = lay.target - plan["rot"] @ plan["off"] + slop
-    plan["pre"] = plan["contact"] + pre_delta
     hr = task_defs.HOME_RANGES
     plan["home"] = jnp.array([_u(k[1], hr["x"]), _u(k[2], hr["y"]), _u(k[3], hr["z"])])
-    plan["home_rot"] = jnp.asarray(reference.PALM_DOWN, jnp.float32)
+    plan["home_rot"] = kin.axis_angle_to_matrix(ref[0, 3:6])  # rest pose already oriented for the task
     return plan
 
 
@@ -156,55 +138,54 @@ def _min_jerk(s):
     return s**3 * (10 - 15 * s + 6 * s**2)
 
 
-def _manip(plan, u):
-    """Tool pose and object motion at manipulation progress u in [0, 1].
-
-    Returns `(tcp [3], rot [3,3], door_rot [3,3] (about the hinge since u = 0), lin [3])`.
-    """
-    from cia_jax.sim import scenes
-
-    a0, a1 = plan["angles"][0], plan["angles"][1]
-    a = a0 + (a1 - a0) * u
-    door = scenes.door_handle_pos(plan["closed"], plan["width"], a)
-    slide = plan["target"] + plan["lin"] * u + plan["osc"] * jnp.sin(2 * jnp.pi * u)
-    handle = jnp.where(plan["hinge"] > 0.5, door, slide)
-    rot = _rz(plan["yaw_ratio"] * (a - a0)) @ plan["rot"]
-    slop = plan["contact"] - (plan["target"] - plan["rot"] @ plan["off"])
-    return handle - rot @ plan["off"] + slop, rot, _rz(a - a0), plan["lin"] * u
+def _ref_at(plan, u):
+    """Reference pose `(pos [3], rot [3,3], contact)` at normalised time u in [0, 1]."""
+    x = jnp.clip(u, 0.0, 1.0) * (REF_SAMPLES - 1)
+    i = jnp.clip(jnp.floor(x).astype(jnp.int32), 0, REF_SAMPLES - 2)
+    w = x - i
+    ref = plan["ref"]
+    pos = ref[i, :3] * (1 - w) + ref[i + 1, :3] * w
+    r0, r1 = kin.axis_angle_to_matrix(ref[i, 3:6]), kin.axis_angle_to_matrix(ref[i + 1, 3:6])
+    contact = jnp.where(w < 0.5, plan["ref_contact"][i], plan["ref_contact"][i + 1])
+    return pos, _slerp(r0, r1, w), contact
 
 
-def _wrist_targets(plan, times, seg_start, seg_move):
+def _phase_marks(plan):
+    """Normalised times of contact onset, end of contact and end of motion in the reference."""
+    c = plan["ref_contact"]
+    n = REF_SAMPLES - 1
+    u_on = jnp.argmax(c > 0.5) / n
+    u_off = (n - jnp.argmax(c[::-1] > 0.5)) / n
+    moving = jnp.linalg.norm(plan["ref"][:, :3] - plan["ref"][-1, :3], axis=1) > 0.002
+    u_still = (n - jnp.argmax(moving[::-1])) / n
+    return u_on, jnp.minimum(u_off, u_still)
+
+
+def _wrist_targets(plan, times, t_app, t_knots, u_knots):
     """Per-frame planned tool pose, contact, phase and object state (a scan over frames)."""
-    end_pos, end_rot, _, _ = _manip(plan, 1.0)
+    u_on, u_end = _phase_marks(plan)
+    p_on, _, _ = _ref_at(plan, u_on)
+    p0, r0, _ = _ref_at(plan, 0.0)
 
-    def frame(carry, t):
-        erased = carry
-        seg = jnp.clip(jnp.searchsorted(seg_start, t, side="right") - 1, 0, 4)
-        s = _min_jerk((t - seg_start[seg]) / seg_move[seg])
-        m_pos, m_rot, m_rz, m_lin = _manip(
-            plan, jnp.where(seg == 3, s, jnp.where(seg > 3, 1.0, 0.0))
-        )
-        starts = [plan["home"], plan["pre"], plan["contact"], None, end_pos]
-        ends = [plan["pre"], plan["contact"], plan["contact"], None, end_pos + plan["retreat"]]
-        rots0 = [plan["home_rot"], plan["home_rot"], plan["rot"], None, end_rot]
-        rots1 = [plan["home_rot"], plan["rot"], plan["rot"], None, end_rot]
-        cands_p = [
-            a + (b - a) * s if a is not None else m_pos for a, b in zip(starts, ends, strict=True)
-        ]
-        cands_r = [
-            _slerp(a, b, s) if a is not None else m_rot for a, b in zip(rots0, rots1, strict=True)
-        ]
-        pos = jnp.stack(cands_p)[seg]
-        rot = jnp.stack(cands_r)[seg]
-        contact = jnp.where(seg == 4, plan["retreat_contact"], jnp.asarray(_SEG_CONTACT)[seg])
-        # Object state: rigid part (hinge rotation + attached translation), wipe marks.
-        u = jnp.where(seg >= 3, jnp.where(seg == 3, s, 1.0), 0.0)
-        _, _, rz, lin = _manip(plan, u)
+    def frame(erased, t):
+        s = _min_jerk(t / t_app)
+        u = jnp.interp(t - t_app, t_knots, u_knots)
+        pr, rr, cr = _ref_at(plan, u)
+        approach = t < t_app
+        pos = jnp.where(approach, plan["home"] + (p0 - plan["home"]) * s, pr)
+        rot = jnp.where(approach, _slerp(plan["home_rot"], r0, s), rr)
+        contact = jnp.where(approach, 0.0, cr)
+        phase = jnp.where(approach, 0, jnp.where(u < u_on, 1, jnp.where(u <= u_end, 2, 3)))
+        # Object state: attached translation, or the door angle along the contact progress.
+        prog = jnp.clip((u - u_on) / jnp.maximum(u_end - u_on, 1e-3), 0.0, 1.0) * (u >= u_on)
+        a0, a1 = plan["angles"][0], plan["angles"][1]
+        rz = _rz((a1 - a0) * prog * plan["hinge"])
+        disp = jnp.where((u >= u_on) & ~approach, _ref_at(plan, jnp.minimum(u, u_end))[0] - p_on, 0.0)
         g = plan["hinge_pos"]
-        corners = jax.vmap(lambda x: g + rz @ (x - g))(plan["corners"]) + lin * plan["attach"]
+        corners = jax.vmap(lambda x: g + rz @ (x - g))(plan["corners"]) + disp * plan["attach"]
         near = jnp.linalg.norm((plan["marks"] - pos)[:, :2], axis=1) < 0.03
-        erased = jnp.clip(erased + 0.35 * near * (contact > 0.5) * (seg == 3), 0.0, 1.0)
-        return erased, (pos, rot, contact, jnp.asarray(_SEG_PHASE)[seg], corners, erased)
+        erased = jnp.clip(erased + 0.35 * near * (contact > 0.5), 0.0, 1.0)
+        return erased, (pos, rot, contact, phase, corners, erased)
 
     _, out = jax.lax.scan(frame, jnp.zeros(N_MARKS), times)
     return out
@@ -264,20 +245,19 @@ def _arm_ik(targets_pos, targets_rot, offsets, base_pose):
 def _render(plan: dict, key: jax.Array) -> dict:
     """One video from its plan: timing, IK, camera, object, noise, retarget, smoothing."""
     k = jax.random.split(key, 16)
-    # Timing: segment durations (s) x global speed x per-segment jitter, plus random pauses.
-    base = jnp.array([0.9, 0.7, 0.3, 1.2, 0.6])
-    speed = jax.random.uniform(k[0], (), minval=0.75, maxval=1.3)
-    move = base * speed * jax.random.uniform(k[1], (5,), minval=0.75, maxval=1.3)
-    pause = jnp.where(
-        jax.random.uniform(k[2], (5,)) < 0.25,
-        jax.random.uniform(k[3], (5,), minval=0.1, maxval=0.5),
-        0.0,
-    )
-    seg_start = jnp.concatenate([jnp.zeros(1), jnp.cumsum(move + pause)[:-1]])
-    total = jnp.sum(move + pause)
+    # Timing: an approach from the rest pose, then the task motion under a random monotone
+    # time warp (per-segment speeds) with random pauses.
+    t_app = jax.random.uniform(k[0], (), minval=0.4, maxval=0.8)
+    dur = jax.random.uniform(k[1], (), minval=1.6, maxval=2.6)
+    seg = dur / N_WARP / jax.random.uniform(k[2], (N_WARP,), minval=0.6, maxval=1.5)
+    pause = jnp.where(jax.random.uniform(k[3], (N_WARP,)) < 0.2, 0.35, 0.0)
+    t_knots = jnp.cumsum(jnp.stack([seg, pause + 1e-3], axis=1).reshape(-1))
+    t_knots = jnp.concatenate([jnp.zeros(1), t_knots])
+    u_knots = jnp.concatenate([jnp.zeros(1), jnp.repeat(jnp.arange(1, N_WARP + 1) / N_WARP, 2)])
+    total = t_app + t_knots[-1]
     length = jnp.clip(jnp.floor(total * FPS).astype(jnp.int32) + 1, 40, T_MAX)
     times = jnp.minimum(jnp.arange(T_MAX) / FPS, total)
-    pos, rot, contact, phase, corners, erased = _wrist_targets(plan, times, seg_start, move)
+    pos, rot, contact, phase, corners, erased = _wrist_targets(plan, times, t_app, t_knots, u_knots)
     # Embodiment and posture.
     height = jax.random.uniform(k[4], (), minval=1.55, maxval=1.90)
     arm = jax.random.uniform(k[5], (), minval=0.93, maxval=1.08)
@@ -330,10 +310,11 @@ def _render(plan: dict, key: jax.Array) -> dict:
     wrist_pos, wrist_rot = jax.vmap(kin.retarget, in_axes=(0, 0, None))(
         global_orient, noisy_pose, offsets
     )
+    wrist_rot = kin.unwrap_axis_angle(wrist_rot)  # continuous in time (fingers-down is near pi)
     return dict(
         wrist_pos=wrist_pos, wrist_rot=wrist_rot, keypoints_2d=jnp.clip(kp, 0.0, 1.0),
         contact=contact_obs, object_box=jnp.clip(box, 0.0, 1.0), body_pose=noisy_pose,
-        global_orient=global_orient, phase=phase, length=length, target=plan["target"], contact_point=plan["contact"],
+        global_orient=global_orient, phase=phase, length=length, target=plan["target"], contact_point=_ref_at(plan, _phase_marks(plan)[0])[0],
         planned_pos=pos, true_body_pose=body_pose,
     )  # fmt: skip
 

@@ -38,7 +38,7 @@ def test_contact_happens_at_the_target(task):
         onset = int(np.argmax(v["phase"] == 2))  # manipulation starts in contact
         errs.append(np.linalg.norm(v["wrist_pos"][onset] - v["contact_point"]))
         assert np.linalg.norm(v["contact_point"] - v["target"]) < 0.2
-        assert v["contact"][onset] > 0.5
+        assert v["contact"][onset : onset + 10].mean() > 0.6  # smoothed step
     assert np.median(errs) < 0.03, errs
 
 

@@ -1,0 +1,134 @@
+"""`SimRobot`: the default adapter, a simulated RM65 standing in for the real arm.
+
+It executes a `[steps, 7]` trajectory in MuJoCo C (`cia_jax.sim.rollout.rollout_c`, the same
+model and controller as the MJX rollouts) on a *perturbed* copy of the scene, so that what the
+host planned in MJX and what the "robot" does differ as they would on hardware:
+
+- object pose: the scene's object (object, handle, board and its marks) is displaced from
+  where the host believes it is by a calibration error (Gaussian, `object_sigma` per axis in
+  x and y), fixed per scene;
+- physics: friction, masses, inertia, joint damping and actuator gains scaled by
+  `cia_jax.sim.randomize.randomize`, fixed per scene;
+- actuation delay: controls reach the actuators 0..`max_delay_steps` physics steps late,
+  drawn per execution;
+- camera calibration error: the recorded 2D keypoints and object box are shifted and scaled
+  in the image (`camera_shift`, `camera_scale`), fixed per scene.
+
+The success flag comes from the task's detector on the true (perturbed) scene. Every
+trajectory first passes the shared safety checks, exactly as on the real arm.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from cia_jax.hardware.base import AdapterBase, Execution, SafetyError
+from cia_jax.hardware.safety import SafetyConfig, check_trajectory
+from cia_jax.priors.format import Priors
+from cia_jax.priors.kinematics import unwrap_axis_angle
+from cia_jax.sim import model as sim_model
+from cia_jax.sim import randomize, scenes
+from cia_jax.sim.rollout import rollout_c
+
+DR_FIELDS = ("pair_friction", "dof_damping", "actuator_gainprm", "actuator_biasprm")
+
+
+def _scene_key(layout: scenes.Layout, seed: int) -> jax.Array:
+    """A key that depends only on the scene (its layout values) and the adapter seed."""
+    leaves = [np.asarray(x, np.float64).round(6).tobytes() for x in jax.tree.leaves(layout)]
+    digest = hashlib.sha256(b"".join(leaves)).digest()
+    return jax.random.fold_in(jax.random.PRNGKey(seed), int.from_bytes(digest[:4], "little") & 0x7FFFFFFF)
+
+
+@dataclasses.dataclass
+class SimRobot(AdapterBase):
+    """Simulated RM65 + hand (MuJoCo C) with perturbed physics and calibration.
+
+    Args:
+      task: task name (the scene).
+      substeps: physics steps (4 ms) per trajectory row.
+      seed: perturbation seed.
+      object_sigma: std of the object position error, metres (x and y).
+      max_delay_steps: largest actuation delay, physics steps.
+      camera_shift, camera_scale: image-space calibration error bounds.
+      perturb: False gives the unperturbed twin of the MJX rollout.
+    """
+
+    task: str
+    substeps: int = 10
+    seed: int = 0
+    object_sigma: float = 0.006
+    max_delay_steps: int = 3
+    camera_shift: float = 0.01
+    camera_scale: float = 0.02
+    perturb: bool = True
+    executions: int = dataclasses.field(default=0, init=False)
+
+    def __post_init__(self):
+        scenes.check_task(self.task)
+        self.safety = SafetyConfig(dt=self.substeps * sim_model.TIMESTEP)
+
+    def connect(self) -> None:
+        scenes.mj_model(self.task)  # builds (and caches) the model
+
+    def validate(self, traj, confidence=None):
+        return check_trajectory(jnp.asarray(traj, jnp.float32), self.safety, confidence=confidence)
+
+    def true_scene(self, layout: scenes.Layout):
+        """The perturbed scene: `(layout, mj_model, camera (shift [2], scale))`."""
+        key = _scene_key(layout, self.seed)
+        k_obj, k_dr, k_cam, k_sc = jax.random.split(key, 4)
+        if not self.perturb:
+            laid, _ = scenes.apply_layout(self.task, scenes.mjx_model(self.task), layout)
+            return layout, scenes.to_mj_model(self.task, laid), (np.zeros(2), 1.0)
+        d = jax.random.normal(k_obj, (2,)) * self.object_sigma
+        true = layout.replace(
+            target=layout.target.at[:2].add(d),
+            marks=layout.marks + d[None, :],
+        )
+        laid, _ = scenes.apply_layout(self.task, scenes.mjx_model(self.task), true)
+        laid = randomize.randomize(laid, k_dr)
+        mj = scenes.to_mj_model(self.task, laid, fields=scenes.LAYOUT_FIELDS + DR_FIELDS)
+        shift = np.asarray(jax.random.uniform(k_cam, (2,), minval=-1.0, maxval=1.0)) * self.camera_shift
+        scale = 1.0 + float(jax.random.uniform(k_sc, (), minval=-1.0, maxval=1.0)) * self.camera_scale
+        return true, mj, (shift, scale)
+
+    def execute(self, traj, layout: scenes.Layout | None = None, confidence=None) -> Execution:
+        """Validates, then executes `traj [steps, 7]` in the perturbed scene of `layout`."""
+        if layout is None:
+            raise ValueError("SimRobot.execute: layout is required (the scene to simulate)")
+        report = self.validate(traj, confidence)
+        if not report.ok:
+            raise SafetyError(f"trajectory rejected before execution: {'; '.join(report.reasons)}")
+        t0 = time.time()
+        true, mj, (shift, scale) = self.true_scene(layout)
+        delay = 0
+        if self.perturb:
+            k = jax.random.fold_in(_scene_key(layout, self.seed + 1), self.executions)
+            delay = int(jax.random.randint(k, (), 0, self.max_delay_steps + 1))
+        self.executions += 1
+        res = rollout_c(self.task, true, jnp.asarray(traj, jnp.float32), self.substeps, mj=mj, ctrl_delay=delay)
+
+        def cam(x):
+            return jnp.clip((x - 0.5) * scale + 0.5 + jnp.asarray(shift, x.dtype), 0.0, 1.0)
+
+        box = cam(res.priors.object_box.reshape(-1, 2, 2)).reshape(-1, 4)
+        priors: Priors = res.priors.replace(
+            keypoints_2d=cam(res.priors.keypoints_2d), object_box=box,
+            wrist_rot=unwrap_axis_angle(res.priors.wrist_rot),
+        )  # fmt: skip
+        info = {"delay_steps": delay, "seconds": time.time() - t0, "final_progress": float(res.progress[-1]),
+                "max_track_err_rad": float(jnp.max(res.track_err))}  # fmt: skip
+        return Execution(priors=priors, success=bool(res.success), info=info)
+
+    def stop(self) -> None:  # nothing moves between calls
+        return None
+
+    def close(self) -> None:
+        return None
