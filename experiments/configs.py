@@ -18,7 +18,7 @@ class RunConfig:
     align_steps: int = 600
     align_batch: int = 8
     # Imitate (TrajGAN)
-    gan_steps: int = 2000
+    gan_steps: int = 3000
     traj_steps: int = 64
     directions: int = 6  # K semantic directions
     substeps: int = 10  # physics steps (4 ms) per trajectory step
@@ -38,7 +38,7 @@ def get_config(task: str, quick: bool = False) -> RunConfig:
     cfg = RunConfig(task=task)
     if quick:
         cfg = dataclasses.replace(
-            cfg, n_videos=24, align_steps=60, gan_steps=400, cem_population=32, cem_executions=6,
+            cfg, n_videos=32, align_steps=60, gan_steps=1200, cem_population=32, cem_executions=6,
             cem_elites=3, trials=4, reward_demos=2, quick=True,
         )  # fmt: skip
     return cfg

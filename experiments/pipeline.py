@@ -40,6 +40,23 @@ def priors_stage(cfg, priors: list, workdir: Path) -> dict:
     return out
 
 
+class WorkdirMismatch(ValueError):
+    """The workdir holds checkpoints of a different configuration (one-line message)."""
+
+
+def _same_config(path: Path, current: dict, what: str) -> None:
+    """Refuses to resume from `path`'s checkpoint when it was written by another config."""
+    if not path.exists():
+        return
+    stored = json.loads(path.read_text())
+    if json.loads(json.dumps(current)) != stored:
+        diff = sorted(k for k in set(stored) | set(current) if stored.get(k) != json.loads(json.dumps(current)).get(k))
+        raise WorkdirMismatch(
+            f"{path}: the {what} checkpoint in this workdir was trained with another config "
+            f"(differs in {', '.join(diff[:5])}); use a fresh --workdir or delete {path.parent}"
+        )
+
+
 def learn_stage(cfg, priors: list, workdir: Path):
     """IAAformer + TrajGAN + directions + human embeddings (`cia_jax.adapt.host.Learned`)."""
     from cia_jax.adapt.host import Learned
@@ -48,14 +65,16 @@ def learn_stage(cfg, priors: list, workdir: Path):
     from cia_jax.align import train as align_train
     from cia_jax.priors.format import pad_batch
     from cia_jax.trajgan import directions as tdir
-    from cia_jax.trajgan.train import train as train_gan
     from cia_jax.trajgan.data import trajectories_from_priors
     from cia_jax.trajgan.model import TrajGANConfig
+    from cia_jax.trajgan.train import config_to_dict as gan_config_dict
+    from cia_jax.trajgan.train import train as train_gan
 
     t0 = time.time()
     acfg = align_train.get_config(quick=cfg.quick, task=cfg.task, seed=cfg.seed)
     acfg = dataclasses.replace(acfg, epochs=max(1, cfg.align_steps // acfg.steps_per_epoch))
     _say(f"[learn] IAAformer: {acfg.epochs} epochs x {acfg.steps_per_epoch} steps on {len(priors)} videos")
+    _same_config(workdir / "iaa" / "config.json", acfg.to_dict(), "IAAformer")
     state = align_train.train(acfg, workdir / "iaa", priors)
     mcfg = peers.get_method(acfg.method).model_config(acfg.model)
     t1 = time.time()
@@ -63,6 +82,7 @@ def learn_stage(cfg, priors: list, workdir: Path):
     gcfg = dataclasses.replace(gcfg, steps=cfg.traj_steps)
     data = trajectories_from_priors(priors, cfg.traj_steps)
     _say(f"[learn] TrajGAN: {gcfg.num_steps} steps on {data.shape[0]} trajectories of {cfg.traj_steps} steps")
+    _same_config(workdir / "trajgan" / "config.json", gan_config_dict(gcfg), "TrajGAN")
     gan = train_gan(gcfg, data, jax.random.PRNGKey(cfg.seed + 1), workdir=workdir / "trajgan")
     dirs = tdir.semantic_directions(tdir.fc_matrix(gan), cfg.directions)
     batch = pad_batch(priors)

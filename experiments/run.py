@@ -107,6 +107,11 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     cfg = get_config(args.task, args.quick)
     cfg = dataclasses.replace(cfg, seed=args.seed)
+    if args.trials is not None:
+        if args.trials < 1:
+            print(f"error: --trials must be >= 1, got {args.trials}", file=sys.stderr)
+            return 2
+        cfg = dataclasses.replace(cfg, trials=args.trials)
     stages = (
         {s.strip() for s in args.stages.split(",")}
         if args.stages != "all"
@@ -135,7 +140,11 @@ def main(argv: list[str] | None = None) -> int:
     )
     from experiments import pipeline
 
-    return pipeline.run(cfg, priors, workdir, stages, args, t_start=t0)
+    try:
+        return pipeline.run(cfg, priors, workdir, stages, args, t_start=t0)
+    except pipeline.WorkdirMismatch as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":

@@ -33,7 +33,7 @@ from cia_jax.hardware.safety import SafetyConfig, check_trajectory
 from cia_jax.priors.format import Priors
 from cia_jax.priors.kinematics import unwrap_axis_angle
 from cia_jax.sim import model as sim_model
-from cia_jax.sim import randomize, scenes
+from cia_jax.sim import control, randomize, scenes
 from cia_jax.sim.rollout import rollout_c
 
 DR_FIELDS = ("pair_friction", "dof_damping", "actuator_gainprm", "actuator_biasprm")
@@ -78,7 +78,12 @@ class SimRobot(AdapterBase):
         scenes.mj_model(self.task)  # builds (and caches) the model
 
     def validate(self, traj, confidence=None):
-        return check_trajectory(jnp.asarray(traj, jnp.float32), self.safety, confidence=confidence)
+        """Shared safety checks, warm-started where the simulated arm starts: the IK of the
+        first frame from the home configuration (as `cia_jax.sim.rollout.initial_state`)."""
+        traj = jnp.asarray(traj, jnp.float32)
+        q0 = control.solve_ik(jnp.asarray(sim_model.HOME_Q, jnp.float32), traj[0, :6])
+        cfg = dataclasses.replace(self.safety, start_q=tuple(float(x) for x in np.asarray(q0)))
+        return check_trajectory(traj, cfg, confidence=confidence)
 
     def true_scene(self, layout: scenes.Layout):
         """The perturbed scene: `(layout, mj_model, camera (shift [2], scale))`."""
