@@ -1,0 +1,251 @@
+"""The three self-supervised alignment losses of IAAformer (Sec. 3.2.2) and their weighted sum.
+
+Every function takes ONE pair of embedding sequences, `z_i: [M, D]` and `z_j: [N, D]`, and
+returns a scalar; batch with `jax.vmap`. Padded frames are described by boolean masks
+`mask_i: [M]`, `mask_j: [N]` (True = real frame). A masked frame contributes no term and never
+appears in a softmax or a denominator, so that the result on a padded pair equals the result
+on the truncated pair. Semantics (DESIGN.md, "Exact loss semantics"):
+
+- `sim(u, v)` is cosine similarity; `alpha[m] = softmax_n(sim(z_i[m], z_j[n]) / t)` (Eq. 3.7).
+- TCC (Eq. 3.6, 3.7, loss1): soft nearest neighbour `z_hat[m] = sum_n alpha[m, n] z_j[n]`,
+  logits `sim(z_hat[m], z_i[k]) / t` over `k`, cross-entropy against `k = m`, mean over `m`.
+- HIC (Eq. loss2): positive `z_j[n*]`, `n* = argmax_n sim(z_i[m], z_j[n])` (no gradient through
+  the index); denominator over all frames of `z_i` except `m`, of `z_j` except `n*`, and all
+  frames of the action- and object-augmented sequences of video i; the positive is not in
+  the denominator. Mean over `m`.
+- Monotonic (Eq. index, loss3): `MI[m] = sum_k k alpha[m, k]`,
+  `L = relu(mean_{m >= 2} (MI[m-1] - MI[m]))`.
+
+All logits are handled in log-space (log-sum-exp); vectors are normalised with an epsilon so
+that all-zero embeddings give finite values and gradients.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+EPS = 1e-12  # added to squared norms before the reciprocal square root
+_NEG = -1e9  # logit for excluded entries: finite, so fully masked rows never give NaN
+
+
+class PairSims(NamedTuple):
+    """Quantities shared by the three losses of one pair (computed once by `pair_sims`).
+
+    Attributes:
+      s_ii: `[M, M]` cosine similarities of `z_i` with itself.
+      s_ij: `[M, N]` cosine similarities of `z_i` with `z_j`.
+      s_ia: `[M, Ma]` with the action-augmented sequence (`Ma = 0` when absent).
+      s_io: `[M, Mo]` with the object-augmented sequence (`Mo = 0` when absent).
+      log_alpha: `[M, N]` log of the soft matching `alpha` (Eq. 3.7), masked over `n`.
+      zi_n: `[M, D]` normalised `z_i`.
+      soft_nn: `[M, D + 1]` `alpha @ [z_j | k]`: the soft nearest neighbour `z_hat` (Eq. 3.6)
+        and, in the last column, the matching index `MI` (Eq. index), from one product.
+    """
+
+    s_ii: jax.Array
+    s_ij: jax.Array
+    s_ia: jax.Array
+    s_io: jax.Array
+    log_alpha: jax.Array
+    zi_n: jax.Array
+    soft_nn: jax.Array
+
+
+def normalize(z: jax.Array) -> jax.Array:
+    """`[..., D]` -> unit vectors along the last axis; zero vectors stay (finite) zero."""
+    return z * jax.lax.rsqrt(jnp.sum(z * z, axis=-1, keepdims=True) + EPS)
+
+
+def _ones(n: int) -> jax.Array:
+    return jnp.ones((n,), bool)
+
+
+def _masks(z_i, z_j, mask_i, mask_j):
+    mask_i = _ones(z_i.shape[0]) if mask_i is None else mask_i.astype(bool)
+    mask_j = _ones(z_j.shape[0]) if mask_j is None else mask_j.astype(bool)
+    return mask_i, mask_j
+
+
+def pair_sims(
+    z_i: jax.Array,
+    z_j: jax.Array,
+    temperature: float | jax.Array = 0.1,
+    mask_j: jax.Array | None = None,
+    z_action_aug: jax.Array | None = None,
+    z_object_aug: jax.Array | None = None,
+) -> PairSims:
+    """Normalises once and computes every similarity block with one matrix product.
+
+    Args:
+      z_i: `[M, D]` embeddings of video i.
+      z_j: `[N, D]` embeddings of video j.
+      temperature: softmax temperature `lambda_temp`.
+      mask_j: `[N]` bool, real frames of video j.
+      z_action_aug: optional `[Ma, D]` action-augmented embeddings of video i.
+      z_object_aug: optional `[Mo, D]` object-augmented embeddings of video i.
+    """
+    m, d = z_i.shape
+    n = z_j.shape[0]
+    empty = jnp.zeros((0, d), z_i.dtype)
+    za = empty if z_action_aug is None else z_action_aug
+    zo = empty if z_object_aug is None else z_object_aug
+    zi_n = normalize(z_i)
+    keys = normalize(jnp.concatenate([z_i, z_j, za, zo], axis=0))
+    s = zi_n @ keys.T  # [M, M + N + Ma + Mo]
+    s_ii, s_ij = s[:, :m], s[:, m : m + n]
+    s_ia, s_io = s[:, m + n : m + n + za.shape[0]], s[:, m + n + za.shape[0] :]
+    mask_j = _ones(n) if mask_j is None else mask_j.astype(bool)
+    logits = jnp.where(mask_j[None, :], s_ij / temperature, _NEG)
+    log_alpha = jax.nn.log_softmax(logits, axis=-1)
+    # Frame index k counts real frames from 1 (so holes in the mask equal truncation).
+    k = jnp.cumsum(mask_j.astype(z_j.dtype))
+    soft_nn = jnp.exp(log_alpha) @ jnp.concatenate([z_j, k[:, None]], axis=1)  # alpha = 0 on pads
+    return PairSims(s_ii, s_ij, s_ia, s_io, log_alpha, zi_n, soft_nn)
+
+
+def _masked_mean(x: jax.Array, mask: jax.Array) -> jax.Array:
+    w = mask.astype(x.dtype)
+    return jnp.sum(x * w) / jnp.maximum(jnp.sum(w), 1.0)
+
+
+def tcc_from_sims(ps: PairSims, temperature, mask_i: jax.Array) -> jax.Array:
+    """TCC from precomputed `pair_sims` (see `tcc_loss`)."""
+    z_hat = normalize(ps.soft_nn[:, :-1])  # [M, D], Eq. 3.6
+    logits = jnp.where(mask_i[None, :], (z_hat @ ps.zi_n.T) / temperature, _NEG)  # [M, M]
+    ce = -jnp.diagonal(jax.nn.log_softmax(logits, axis=-1))
+    return _masked_mean(ce, mask_i)
+
+
+def hic_from_sims(ps: PairSims, temperature, mask_i, mask_j, mask_a, mask_o) -> jax.Array:
+    """HIC from precomputed `pair_sims`; `mask_a: [Ma]`, `mask_o: [Mo]` mask the augmented
+    negatives (zero-length masks: no hindsight negatives)."""
+    m, n = ps.s_ij.shape
+    logits_ij = jnp.where(mask_j[None, :], ps.s_ij / temperature, _NEG)
+    n_star = jax.lax.stop_gradient(jnp.argmax(logits_ij, axis=-1))  # [M]
+    pos = jnp.take_along_axis(logits_ij, n_star[:, None], axis=-1)[:, 0]
+    not_self = ~jnp.eye(m, dtype=bool) & mask_i[None, :]
+    not_pos = (jnp.arange(n)[None, :] != n_star[:, None]) & mask_j[None, :]
+    neg = jnp.concatenate(
+        [
+            jnp.where(not_self, ps.s_ii / temperature, _NEG),
+            jnp.where(not_pos, ps.s_ij / temperature, _NEG),
+            jnp.where(mask_a[None, :], ps.s_ia / temperature, _NEG),
+            jnp.where(mask_o[None, :], ps.s_io / temperature, _NEG),
+        ],
+        axis=-1,
+    )
+    loss = jax.nn.logsumexp(neg, axis=-1) - pos
+    return _masked_mean(loss, mask_i)
+
+
+def monotonic_from_sims(ps: PairSims, mask_i: jax.Array) -> jax.Array:
+    """Monotonic loss from precomputed `pair_sims` (see `monotonic_loss`)."""
+    mi = ps.soft_nn[:, -1]  # [M], Eq. index
+    # sum_{m>=2} (MI[m-1] - MI[m]) over the real frames telescopes to MI[first] - MI[last].
+    idx = jnp.arange(mask_i.shape[0])
+    first = jnp.argmax(mask_i)
+    last = jnp.max(jnp.where(mask_i, idx, 0))
+    count = jnp.sum(mask_i.astype(mi.dtype))
+    return jax.nn.relu((mi[first] - mi[last]) / jnp.maximum(count - 1.0, 1.0))
+
+
+def tcc_loss(
+    z_i: jax.Array,
+    z_j: jax.Array,
+    temperature: float | jax.Array = 0.1,
+    mask_i: jax.Array | None = None,
+    mask_j: jax.Array | None = None,
+) -> jax.Array:
+    """Temporal cycle-consistency loss (Eq. 3.6, 3.7, loss1) of `z_i: [M, D]` against `z_j: [N, D]`.
+
+    Returns:
+      Scalar: mean over real frames `m` of `-log softmax_k(sim(z_hat[m], z_i[k]) / t)[m]`.
+    """
+    mask_i, mask_j = _masks(z_i, z_j, mask_i, mask_j)
+    ps = pair_sims(z_i, z_j, temperature, mask_j)
+    return tcc_from_sims(ps, temperature, mask_i)
+
+
+def hic_loss(
+    z_i: jax.Array,
+    z_j: jax.Array,
+    z_action_aug: jax.Array,
+    z_object_aug: jax.Array,
+    temperature: float | jax.Array = 0.1,
+    mask_i: jax.Array | None = None,
+    mask_j: jax.Array | None = None,
+) -> jax.Array:
+    """Hindsight interaction contrastive loss (Eq. loss2).
+
+    Args:
+      z_i: `[M, D]` embeddings of video i.
+      z_j: `[N, D]` embeddings of video j.
+      z_action_aug: `[M, D]` embeddings of video i after action augmentation.
+      z_object_aug: `[M, D]` embeddings of video i after object augmentation.
+      temperature: `lambda_temp`.
+      mask_i: `[M]` real frames of video i; also masks both augmented sequences (they are
+        frame-aligned copies of video i).
+      mask_j: `[N]` real frames of video j.
+
+    Returns:
+      Scalar; it can be negative, since the positive is not in the denominator (as in the paper).
+    """
+    mask_i, mask_j = _masks(z_i, z_j, mask_i, mask_j)
+    ps = pair_sims(z_i, z_j, temperature, mask_j, z_action_aug, z_object_aug)
+    return hic_from_sims(ps, temperature, mask_i, mask_j, mask_i, mask_i)
+
+
+def monotonic_loss(
+    z_i: jax.Array,
+    z_j: jax.Array,
+    temperature: float | jax.Array = 0.1,
+    mask_i: jax.Array | None = None,
+    mask_j: jax.Array | None = None,
+) -> jax.Array:
+    """Temporal monotonic loss (Eq. index, loss3): relu of the mean decrease of the soft index.
+
+    The matching index `MI[m] = sum_k k alpha[m, k]` counts frames from 1; the loss is
+    `relu(1/(M-1) sum_{m=2}^{M} (MI[m-1] - MI[m]))` over the real frames of video i.
+    """
+    mask_i, mask_j = _masks(z_i, z_j, mask_i, mask_j)
+    ps = pair_sims(z_i, z_j, temperature, mask_j)
+    return monotonic_from_sims(ps, mask_i)
+
+
+def total_loss(
+    z_i: jax.Array,
+    z_j: jax.Array,
+    z_action_aug: jax.Array,
+    z_object_aug: jax.Array,
+    temperature: float | jax.Array = 0.1,
+    weights: tuple[float, float, float] = (0.3, 0.6, 0.01),
+    mask_i: jax.Array | None = None,
+    mask_j: jax.Array | None = None,
+) -> tuple[jax.Array, dict[str, jax.Array]]:
+    """Eq. total-loss: `g_tcc L_tcc + g_hic L_hic + g_mon L_mon`, sharing one similarity pass.
+
+    The embeddings are normalised once and all similarity blocks come from a single matrix
+    product (`pair_sims`); `alpha` is computed once and one product `alpha @ [z_j | k]` gives
+    both the soft nearest neighbours of TCC and the matching index of the monotonic loss, so
+    the whole loss takes three matrix products.
+
+    Args:
+      z_i, z_j, z_action_aug, z_object_aug, temperature, mask_i, mask_j: as in `hic_loss`.
+      weights: `(gamma_tcc, gamma_hic, gamma_mon)`; the paper's 0.3 / 0.6 / 0.01.
+
+    Returns:
+      `(loss, {"tcc": ..., "hic": ..., "mon": ..., "total": ...})`, all scalars.
+    """
+    mask_i, mask_j = _masks(z_i, z_j, mask_i, mask_j)
+    ps = pair_sims(z_i, z_j, temperature, mask_j, z_action_aug, z_object_aug)
+    parts = {
+        "tcc": tcc_from_sims(ps, temperature, mask_i),
+        "hic": hic_from_sims(ps, temperature, mask_i, mask_j, mask_i, mask_i),
+        "mon": monotonic_from_sims(ps, mask_i),
+    }
+    g_tcc, g_hic, g_mon = weights
+    loss = g_tcc * parts["tcc"] + g_hic * parts["hic"] + g_mon * parts["mon"]
+    return loss, {**parts, "total": loss}

@@ -1,0 +1,85 @@
+"""Alignment distance and video selection (Sec. 4.1.2, Eq. reward).
+
+Alignment distance between a query sequence `z_r: [T, D]` (e.g. a robot execution) and a
+reference `z_h: [T', D]` (a human demonstration), in the IAAformer embedding space:
+
+    d(z_r, z_h) = mean_t || n(z_r[t]) - n(z_h[nn(t)]) ||_2^2,
+    nn(t) = argmax_s cos(z_r[t], z_h[s]),
+
+with `n(.)` L2 normalisation, over the real frames of both. It is the per-frame mean of the
+paper's reward sum (Eq. reward: `sum_t ||z^r_t - z_hat^h_t||^2` with `z_hat^h_t` the nearest
+neighbour), so it does not grow with the video length; on unit vectors it equals
+`2 - 2 cos`, in [0, 4]. The adapt stage uses it as the (negated) reward.
+
+Video selection: every video of a task is compared with (up to) 50 other videos of the task;
+videos whose mean alignment distance exceeds the threshold (0.5) are dropped.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from cia_jax.align.losses import normalize
+
+N_REFERENCES = 50
+THRESHOLD = 0.5
+
+
+def alignment_distance(
+    z_r: jax.Array,
+    z_h: jax.Array,
+    mask_r: jax.Array | None = None,
+    mask_h: jax.Array | None = None,
+) -> jax.Array:
+    """Mean squared L2 distance of normalised frames of `z_r: [T, D]` to their nearest
+    neighbours (by cosine) in `z_h: [T', D]`; masks `[T]`, `[T']` mark real frames. Scalar."""
+    mask_r = jnp.ones(z_r.shape[0], bool) if mask_r is None else mask_r.astype(bool)
+    mask_h = jnp.ones(z_h.shape[0], bool) if mask_h is None else mask_h.astype(bool)
+    a, b = normalize(z_r), normalize(z_h)
+    cos = jnp.where(mask_h[None, :], a @ b.T, -jnp.inf)
+    nn = jax.lax.stop_gradient(jnp.argmax(cos, axis=1))
+    d = jnp.sum((a - b[nn]) ** 2, axis=-1)
+    w = mask_r.astype(d.dtype)
+    return jnp.sum(d * w) / jnp.maximum(jnp.sum(w), 1.0)
+
+
+@jax.jit
+def pairwise_distances(z: jax.Array, mask: jax.Array) -> jax.Array:
+    """`[V, V]` alignment distances `d(z[a], z[b])` of a padded batch `z: [V, T, D]`."""
+    row = jax.vmap(alignment_distance, in_axes=(None, 0, None, 0))
+    return jax.vmap(row, in_axes=(0, None, 0, None))(z, z, mask, mask)
+
+
+def reference_sets(key: jax.Array, n: int, n_ref: int = N_REFERENCES) -> np.ndarray:
+    """`[n, min(n_ref, n-1)]` indices of the other videos each video is compared with
+    (all others when there are at most `n_ref`, else a random subset without replacement)."""
+    k = min(n_ref, n - 1)
+    scores = jax.random.uniform(key, (n, n)).at[jnp.arange(n), jnp.arange(n)].set(-1.0)
+    return np.asarray(jax.lax.top_k(scores, k)[1])
+
+
+def select_videos(
+    embeddings: Sequence[np.ndarray] | Sequence[jax.Array],
+    key: jax.Array,
+    threshold: float = THRESHOLD,
+    n_ref: int = N_REFERENCES,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Sec. 4.1.2 video selection over per-video embeddings `[T_k, D]` of one task.
+
+    Returns:
+      `(keep [V] bool, mean_distance [V])`: keep is `mean_distance <= threshold`.
+    """
+    n = len(embeddings)
+    if n < 2:
+        raise ValueError(f"select_videos: need at least 2 videos, got {n}")
+    length = max(int(e.shape[0]) for e in embeddings)
+    z = jnp.stack([jnp.pad(jnp.asarray(e), ((0, length - e.shape[0]), (0, 0))) for e in embeddings])
+    mask = jnp.stack([jnp.arange(length) < e.shape[0] for e in embeddings])
+    dist = np.asarray(pairwise_distances(z, mask))
+    refs = reference_sets(key, n, n_ref)
+    mean = dist[np.arange(n)[:, None], refs].mean(axis=1)
+    return mean <= threshold, mean

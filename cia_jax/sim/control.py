@@ -1,0 +1,116 @@
+"""Cartesian control of the RM65: damped-least-squares differential IK on the tcp, in JAX.
+
+A trajectory row is `[7]`: tcp position (metres, anchor frame), tcp rotation (axis-angle,
+anchor frame), gripper command in [0, 1]. `ik_step` moves a joint command toward the row's
+pose with a few DLS iterations, then limits the change by the vendor joint speed limits over
+the control period and clamps to the joint position limits (with a small margin). The
+Jacobian is the geometric one of the analytic DH chain (`rm65.link_transforms`), so the
+controller needs no simulator state and runs the same in MJX, MuJoCo C and on hardware.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from cia_jax.priors.kinematics import axis_angle_to_matrix, matrix_to_axis_angle
+from cia_jax.sim import rm65
+
+DAMPING = 0.03  # DLS damping lambda (metres / radians)
+ROT_WEIGHT = 0.3  # metres per radian: weight of orientation error against position error
+LIMIT_MARGIN = 2.0 * rm65.DEG  # stay this far inside the joint position limits
+IK_ITERS = 3  # DLS iterations per control period
+
+
+def tcp_pose_and_jacobian(q: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]:
+    """TCP pose and geometric Jacobian in the anchor frame.
+
+    Args:
+      q: `[6]` joint angles, radians.
+
+    Returns:
+      `(pos [3] metres, rot [3, 3], jac [6, 6])`; jac rows are linear then angular velocity.
+    """
+    q = jnp.asarray(q, jnp.float32)
+    lp, lr = rm65.link_transforms(q)
+    rb = jnp.asarray(rm65.BASE_ROT_IN_ORIGIN, q.dtype)
+    pb = jnp.asarray(rm65.BASE_POS_IN_ORIGIN, q.dtype)
+    tcp_b = lp[-1] + lr[-1] @ jnp.asarray(rm65.TCP_IN_FLANGE, q.dtype)
+    axes = lr[:, :, 2]  # joint i rotates about z of DH frame i
+    lin = jnp.cross(axes, tcp_b[None, :] - lp)
+    jac = jnp.concatenate([(lin @ rb.T).T, (axes @ rb.T).T], axis=0)
+    return pb + rb @ tcp_b, rb @ lr[-1], jac
+
+
+def pose_error(q: jax.Array, target: jax.Array) -> jax.Array:
+    """`[6]` error (position metres, rotation vector radians) from tcp(q) to `target [6]`."""
+    pos, rot, _ = tcp_pose_and_jacobian(q)
+    r_err = axis_angle_to_matrix(target[3:6]) @ rot.T
+    return jnp.concatenate([target[:3] - pos, matrix_to_axis_angle(r_err)])
+
+
+def _dls(q: jax.Array, target: jax.Array) -> jax.Array:
+    pos, rot, jac = tcp_pose_and_jacobian(q)
+    r_err = axis_angle_to_matrix(target[3:6]) @ rot.T
+    err = jnp.concatenate([target[:3] - pos, ROT_WEIGHT * matrix_to_axis_angle(r_err)])
+    w = jnp.concatenate([jnp.ones(3), jnp.full(3, ROT_WEIGHT)])
+    jw = jac * w[:, None]
+    dq = jw.T @ jnp.linalg.solve(jw @ jw.T + DAMPING**2 * jnp.eye(6), err)
+    return q + dq
+
+
+def clamp_joints(q: jax.Array) -> jax.Array:
+    """Clamps `q [6]` to the vendor joint limits minus `LIMIT_MARGIN`."""
+    lim = jnp.asarray(rm65.JOINT_LIMIT - LIMIT_MARGIN, q.dtype)
+    return jnp.clip(q, -lim, lim)
+
+
+def ik_step(q: jax.Array, target: jax.Array, dt: float, iters: int = IK_ITERS) -> jax.Array:
+    """One control period of differential IK.
+
+    Args:
+      q: `[6]` current joint command, radians.
+      target: `[>=6]` tcp pose target (position, axis-angle) in the anchor frame.
+      dt: control period, seconds (sets the per-period joint speed limit).
+      iters: DLS iterations.
+
+    Returns:
+      `[6]` next joint command within the joint position and speed limits.
+    """
+    q = jnp.asarray(q, jnp.float32)
+    target = jnp.asarray(target, jnp.float32)
+    q_new = jax.lax.fori_loop(0, iters, lambda _, x: clamp_joints(_dls(x, target)), q)
+    vmax = jnp.asarray(rm65.JOINT_SPEED_MAX, q.dtype) * dt
+    return clamp_joints(q + jnp.clip(q_new - q, -vmax, vmax))
+
+
+def solve_ik(q0: jax.Array, target: jax.Array, iters: int = 60) -> jax.Array:
+    """Static IK (no speed limit) from seed `q0 [6]` to the tcp pose `target [>=6]`; `[6]`."""
+    q0 = jnp.asarray(q0, jnp.float32)
+    target = jnp.asarray(target, jnp.float32)
+    return jax.lax.fori_loop(0, iters, lambda _, x: clamp_joints(_dls(x, target)), q0)
+
+
+def solve_ik_multi(target: jax.Array, seeds: jax.Array, iters: int = 80) -> jax.Array:
+    """Static IK from each of `seeds [S, 6]`; returns the `[6]` solution with the least error.
+
+    Ties within 1 mm / 0.01 rad go to the solution farthest from the joint limits.
+    """
+    sols = jax.vmap(lambda s: solve_ik(s, target, iters))(jnp.asarray(seeds, jnp.float32))
+    err = jax.vmap(lambda q: pose_error(q, target))(sols)
+    cost = jnp.linalg.norm(err[:, :3], axis=1) + 0.1 * jnp.linalg.norm(err[:, 3:], axis=1)
+    slack = jnp.min(jnp.asarray(rm65.JOINT_LIMIT, jnp.float32) - jnp.abs(sols), axis=1)
+    score = jnp.where(cost < cost.min() + 1e-3, -slack, jnp.inf)
+    return sols[jnp.argmin(score)]
+
+
+def tcp_pose7(q: jax.Array) -> jax.Array:
+    """`[6]` tcp pose (position, axis-angle) in the anchor frame for joints `q [6]`."""
+    pos, rot, _ = tcp_pose_and_jacobian(q)
+    return jnp.concatenate([pos, matrix_to_axis_angle(rot)])
+
+
+def numpy_tcp_pose(q: np.ndarray) -> np.ndarray:
+    """Host helper: `tcp_pose7` as numpy float64."""
+    return np.asarray(tcp_pose7(jnp.asarray(q, jnp.float32)), np.float64)

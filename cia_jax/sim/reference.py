@@ -1,0 +1,131 @@
+"""Scripted reference trajectories, written from the known scene geometry of a layout.
+
+Each task is a short list of waypoints `(time fraction, tcp position, hand yaw, gripper)`,
+linearly interpolated to `steps` rows of `[7]` (tcp position in the anchor frame, axis-angle
+rotation, gripper in [0, 1]). They exist to check that the scenes, the controller and the
+success detectors work together (a correct script succeeds, a shifted one fails), and as
+sanity baselines; the learned pipeline never sees them.
+
+Hand orientations (anchor frame): `FINGERS_DOWN` has the palm facing forward (+x) and the
+fingers pointing down, so the curled fingers hook under a horizontal bar or an object (the
+grasp leans it forward by `GRASP_LEAN`, the drawers use it as is); `PALM_LEFT` has the fingers
+forward and the palm facing +y, for the vertical door handle (yawing with the door by
+`FRIDGE_YAW_RATIO` of its angle); the wipe points the open hand's fingertips down onto the
+board at `WIPE_TILT`. `grasp_offset` puts a bar or object of radius / half-size `r` where the
+curled fingers, the palm and the thumb enclose it (see `hand.py` for the hand frame).
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from cia_jax.priors.kinematics import matrix_to_axis_angle
+from cia_jax.sim import hand, scenes
+
+GRASP_LEAN = 0.3  # radians the grasping hand (fingers down, palm forward) leans forward
+WIPE_TILT = 0.35  # radians the wiping hand (fingers) points down from horizontal
+WIPE_PRESS = 0.006  # metres the fingers are pushed into the board
+FRIDGE_YAW_RATIO = 0.5  # the hand yaws by this fraction of the door angle
+DOOR_OPEN_TARGET = 1.25  # radians the scripted opening aims for (success needs 60 deg)
+PALM_LEFT = np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
+FINGERS_DOWN = np.diag([1.0, -1.0, -1.0])  # palm facing +x, fingers pointing down
+
+
+def _rot_y(a):
+    c, s = jnp.cos(a), jnp.sin(a)
+    return jnp.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+
+
+def _rot_z(a):
+    c, s = jnp.cos(a), jnp.sin(a)
+    return jnp.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def grasp_offset(r: jax.Array) -> jax.Array:
+    """`[3]` from the tcp to the centre of a held object / bar of radius `r`, hand frame."""
+    px = hand.PALM_HALF[0]
+    z_inner = hand.FINGER_BASE_Z - 0.008  # inner face of the curled proximal phalanges
+    return jnp.stack([px + r + 0.003, 0.0, z_inner - r - 0.10])
+
+
+def _interp(steps: int, times, values) -> jax.Array:
+    """Piecewise-linear `[steps, D]` through `values [W, D]` at fractions `times [W]`."""
+    t = jnp.linspace(0.0, 1.0, steps)
+    v = jnp.asarray(values)
+    return jax.vmap(lambda col: jnp.interp(t, jnp.asarray(times), col), 1, 1)(v)
+
+
+def _assemble(steps, times, pos, rots, grip) -> jax.Array:
+    p = _interp(steps, times, jnp.stack(pos))
+    g = _interp(steps, times, jnp.asarray(grip)[:, None])
+    return jnp.concatenate([p, rots, g], axis=1)
+
+
+def reference_trajectory(task: str, layout: scenes.Layout, steps: int) -> jax.Array:
+    """`[steps, 7]` scripted trajectory for `layout` (pure; vmappable over layouts)."""
+    lay = layout
+    if task == "grasp":
+        rot = _rot_y(-GRASP_LEAN) @ jnp.asarray(FINGERS_DOWN)
+        tcp = lay.target - rot @ grasp_offset(lay.half)
+        pre = tcp - 0.06 * rot[:, 0] + jnp.array([0.0, 0.0, 0.03])
+        up = tcp + jnp.stack([0.0, 0.0, lay.lift])
+        times = [0.0, 0.25, 0.33, 0.45, 0.62, 1.0]
+        pos = [pre, tcp, tcp, tcp, up, up]
+        grip = [0.0, 0.0, 0.0, 1.0, 1.0, 1.0]
+        rots = jnp.broadcast_to(matrix_to_axis_angle(rot), (steps, 3))
+    elif task in ("open_drawer", "close_drawer"):
+        rot = jnp.asarray(FINGERS_DOWN)
+        tcp = lay.target - rot @ grasp_offset(jnp.float32(scenes.HANDLE_RADIUS))
+        pre = tcp - jnp.array([0.06, 0.0, 0.0])
+        sign = 1.0 if task == "close_drawer" else -1.0
+        moved = tcp + jnp.stack([sign * (lay.travel + 0.015), 0.0, 0.0])
+        times = [0.0, 0.2, 0.3, 0.42, 0.85, 1.0]
+        pos = [pre, tcp, tcp, tcp, moved, moved]
+        grip = [0.0, 0.0, 0.0, 1.0, 1.0, 1.0]
+        rots = jnp.broadcast_to(matrix_to_axis_angle(rot), (steps, 3))
+    elif task in ("open_fridge", "close_fridge"):
+        a0 = lay.angle if task == "close_fridge" else jnp.float32(0.0)
+        a1 = jnp.float32(-0.03) if task == "close_fridge" else jnp.float32(DOOR_OPEN_TARGET)
+        closed = scenes.closed_handle_pos(task, lay)
+        n_arc = 8
+        arc_t = np.linspace(0.42, 0.9, n_arc)
+        angles = a0 + (a1 - a0) * jnp.linspace(0.0, 1.0, n_arc)
+
+        def tcp_at(a):
+            rot = _rot_z(FRIDGE_YAW_RATIO * a) @ jnp.asarray(PALM_LEFT)
+            h = scenes.door_handle_pos(closed, lay.door_width, a)
+            return h - rot @ grasp_offset(jnp.float32(scenes.HANDLE_RADIUS)), rot
+
+        tcp0, rot0 = tcp_at(a0)
+        pre = tcp0 - 0.07 * rot0[:, 0]
+        arc = [tcp_at(a)[0] for a in angles]
+        times = [0.0, 0.2, 0.3, *arc_t.tolist(), 1.0]
+        pos = [pre, tcp0, tcp0, *arc, arc[-1]]
+        grip = [0.0, 0.0, 0.0] + [1.0] * n_arc + [1.0]
+        yaw_w = jnp.concatenate([jnp.stack([a0, a0, a0]), angles, angles[-1:]])
+        yaw = _interp(steps, times, (FRIDGE_YAW_RATIO * yaw_w)[:, None])[:, 0]
+        rots = jax.vmap(lambda y: matrix_to_axis_angle(_rot_z(y) @ jnp.asarray(PALM_LEFT)))(yaw)
+    else:  # wipe: open hand pitched down, fingertips pressed onto the board
+        rot = _rot_y(np.pi / 2 + WIPE_TILT)
+        tip = jnp.array([0.004, 0.0, hand.FINGER_BASE_Z + 0.044 + 0.034])  # middle fingertip
+        r_tip = 0.95 * hand.FINGERS[1][4]
+
+        def at(y):
+            t = jnp.stack([lay.target[0], y, lay.target[2] + r_tip - WIPE_PRESS])
+            return t - rot @ (tip - jnp.array([0.0, 0.0, 0.10]))
+
+        a = at(lay.target[1] + lay.stroke + 0.03)
+        b = at(lay.target[1] - lay.stroke - 0.03)
+        lift = jnp.array([0.0, 0.0, 0.06])
+        times = [0.0, 0.15, 0.25, 0.55, 0.85, 1.0]
+        pos = [a + lift, a + lift, a, b, a, a + lift]
+        grip = [0.0] * 6
+        rots = jnp.broadcast_to(matrix_to_axis_angle(rot), (steps, 3))
+    return _assemble(steps, times, pos, rots, grip)
+
+
+def shifted(traj: jax.Array, offset) -> jax.Array:
+    """`traj [steps, 7]` with its positions shifted by `offset [3]` metres (anchor frame)."""
+    return traj.at[:, :3].add(jnp.asarray(offset, traj.dtype))

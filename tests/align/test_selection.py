@@ -1,0 +1,54 @@
+"""Alignment distance (the reward) and video selection."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from cia_jax.align import selection
+
+
+def ref_distance(z_r, z_h):
+    """Eq. reward per frame, from the definition: nearest neighbour by cosine, squared L2."""
+    a = z_r / np.linalg.norm(z_r, axis=1, keepdims=True)
+    b = z_h / np.linalg.norm(z_h, axis=1, keepdims=True)
+    total = 0.0
+    for t in range(len(a)):
+        best = max(range(len(b)), key=lambda s: float(a[t] @ b[s]))
+        total += float(np.sum((a[t] - b[best]) ** 2))
+    return total / len(a)
+
+
+def test_distance_against_reference_and_masks():
+    rng = np.random.default_rng(0)
+    z_r, z_h = rng.normal(size=(9, 5)), rng.normal(size=(13, 5))
+    np.testing.assert_allclose(
+        selection.alignment_distance(jnp.asarray(z_r), jnp.asarray(z_h)),
+        ref_distance(z_r, z_h),
+        rtol=1e-5,
+    )
+    pad_r = np.concatenate([z_r, rng.normal(size=(4, 5))])
+    pad_h = np.concatenate([z_h, rng.normal(size=(3, 5))])
+    got = selection.alignment_distance(
+        jnp.asarray(pad_r), jnp.asarray(pad_h), jnp.arange(13) < 9, jnp.arange(16) < 13
+    )
+    np.testing.assert_allclose(got, ref_distance(z_r, z_h), rtol=1e-5)
+    assert float(selection.alignment_distance(jnp.asarray(z_r), jnp.asarray(z_r))) < 1e-6
+    g = jax.grad(lambda a: selection.alignment_distance(a, jnp.asarray(z_h)))(jnp.asarray(z_r))
+    assert bool(jnp.all(jnp.isfinite(g)))
+
+
+def test_select_videos_drops_outliers():
+    rng = np.random.default_rng(1)
+    base = rng.normal(size=(30, 8))
+    # Time-warped noisy copies of one sequence (every frame kept, some repeated) align well.
+    warp = lambda k: np.sort(np.concatenate([np.arange(30), rng.choice(30, k)]))
+    good = [base[warp(k)] + 0.05 * rng.normal(size=(30 + k, 8)) for k in range(6)]
+    bad = [rng.normal(size=(25, 8)) for _ in range(2)]
+    keep, dist = selection.select_videos(good + bad, jax.random.key(0), threshold=0.5, n_ref=5)
+    assert keep.tolist() == [True] * 6 + [False] * 2
+    assert dist.shape == (8,)
+    refs = selection.reference_sets(jax.random.key(0), 8, 5)
+    assert refs.shape == (8, 5)
+    assert all(k not in refs[k] and len(set(refs[k])) == 5 for k in range(8))
