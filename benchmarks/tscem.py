@@ -1,0 +1,144 @@
+"""Benchmark of one TS-CEM iteration with rollouts and reward included, candidates/s.
+
+One iteration, as the host loop runs it (jitted pieces, one sync at the end):
+`TSCEM.ask` (P candidate latents) -> TrajGAN `generate` (vmap) -> MJX batched rollout of
+every candidate in the scene (`cia_jax.sim.rollout.make_batched_rollout`, one layout
+broadcast to the batch, as the host simulates its belief of one scene) -> IAAformer
+alignment fitness against human embeddings (`cia_jax.adapt.reward.alignment_fitness`) ->
+`TSCEM.tell`. Weights are freshly initialised (cost does not depend on training). The time
+of the first call (compilation) is reported apart; repeated calls compile nothing (asserted).
+The rollout alone is also timed, so the share of the simulator is visible.
+
+    python -m benchmarks.tscem [--quick] [--popsize P] [--out DIR]
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from benchmarks import common
+from benchmarks.inversion import make_params
+from cia_jax.adapt.reward import alignment_fitness, embed_batch
+from cia_jax.adapt.tscem import TSCEM
+from cia_jax.align.model import IAAConfig, init_params
+from cia_jax.sim import scenes
+from cia_jax.sim.rollout import make_batched_rollout
+from cia_jax.trajgan.model import TrajGANConfig
+from cia_jax.trajgan.train import generate
+
+
+def build(task: str, popsize: int, steps: int, substeps: int, quick: bool):
+    """`(iteration, rollout_only, state, args)` for one benchmark configuration."""
+    gan_cfg = dataclasses.replace(TrajGANConfig.quick() if quick else TrajGANConfig(), steps=steps,
+                                  tokens=min(16, steps))  # fmt: skip
+    gan = make_params(gan_cfg)
+    iaa_cfg = IAAConfig(window=7, dim=32, heads=2, temporal_layers=1) if quick else IAAConfig()
+    iaa = init_params(iaa_cfg, jax.random.key(4))
+    humans = jax.tree.map(jnp.asarray, common.random_priors(8, steps, seed=5))
+    z_h = embed_batch(iaa, humans, iaa_cfg)
+    k = 6
+    q, _ = np.linalg.qr(np.random.default_rng(6).normal(size=(8, k)))
+    strategy = TSCEM(num_directions=k, popsize=popsize, num_elites=max(1, popsize // 4))
+    state = strategy.init(jnp.asarray(q.T, jnp.float32), jnp.zeros(8))
+    layout = scenes.sample_layout(task, jax.random.key(7))
+    layouts = jax.tree.map(lambda x: jnp.broadcast_to(x, (popsize,) + x.shape), layout)
+    rollout = make_batched_rollout(task, steps, substeps)
+
+    gen = jax.jit(jax.vmap(generate, in_axes=(None, 0)))
+
+    def iteration(state, key):
+        # Jitted pieces composed on the host (as `cia_jax.adapt.host` does): the rollout is
+        # compiled once and shared with `rollout_only`; one sync at the end.
+        k_ask, k_fit = jax.random.split(key)
+        cand, kk, beta, state = strategy.ask(state, k_ask)
+        res = rollout(layouts, gen(gan, cand))
+        fit = alignment_fitness(iaa, res.priors, z_h, humans.mask, k_fit, iaa_cfg)
+        return strategy.tell(state, kk, beta, fit), (fit, res.success)
+
+    trajs0 = gen(gan, strategy.ask(state, jax.random.key(8))[0])
+    rollout_only = lambda: rollout(layouts, trajs0)
+    return iteration, rollout_only, state
+
+
+def bench(task, popsize, steps, substeps, quick, rounds):
+    iteration, rollout_only, state = build(task, popsize, steps, substeps, quick)
+    keys = jax.random.split(jax.random.key(9), rounds + 2)
+    t0 = time.perf_counter()
+    common.block(rollout_only())
+    rollout_first_s = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    s1, (fit, succ) = common.block(iteration(state, keys[0]))
+    first_s = time.perf_counter() - t0
+    it_times, ro_times = [], []
+    with common.CompileCounter() as cc:
+        for r in range(rounds):  # interleaved: iteration, then rollout alone
+            it_times.append(common.timed(lambda r=r: iteration(s1, keys[r + 1]), common.block))
+            ro_times.append(common.timed(rollout_only, common.block))
+    assert cc.count == 0, f"tscem P={popsize}: {cc.count} compilations on repeated calls"
+    med, ro = float(np.median(it_times)), float(np.median(ro_times))
+    phys = popsize * steps * substeps
+    return {
+        "task": task, "popsize": popsize, "traj_steps": steps, "substeps": substeps,
+        "first_call_s": first_s, "rollout_first_call_s": rollout_first_s,
+        "median_s": med, "min_s": min(it_times), "rounds": rounds,
+        "candidates_per_s": popsize / med,
+        "rollout_median_s": ro, "rollout_share": ro / med,
+        "physics_steps_per_s_in_iteration": phys / med,
+        "rollout_physics_steps_per_s": phys / ro,
+        "fitness_finite": bool(np.all(np.isfinite(np.asarray(fit)))),
+        "jax_compiles_while_timing": cc.count,
+    }  # fmt: skip
+
+
+def main(argv=None) -> dict:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--task", default="grasp")
+    ap.add_argument("--popsize", type=int, nargs="*", default=None)
+    ap.add_argument("--out", default=None)
+    ap.add_argument("--rollout-batches", type=int, nargs="*", default=[],
+                    help="also time bare MJX rollouts at these batches (benchmarks.rollouts.bench_mjx)")  # fmt: skip
+    args = ap.parse_args(argv)
+    gpu = jax.default_backend() == "gpu"
+    info = common.device_info()
+    if args.quick:
+        grid = [(p, 16, 2) for p in (args.popsize or [8])]
+    else:
+        grid = [(p, 64, 10) for p in (args.popsize or ([1024] if gpu else [32]))]
+    rows = []
+    payload = {
+        "rollout_rows": [],
+        "benchmark": "tscem",
+        "device": info,
+        "quick": args.quick,
+        "notes": "JAX only. One iteration of jitted pieces: ask -> generate -> MJX rollout -> IAAformer "
+        "reward -> tell. quick: 16 trajectory steps x 2 substeps and small networks.",
+        "rows": rows,
+    }
+    name = "tscem_gpu" if gpu else ("tscem_cpu_quick" if args.quick else "tscem_cpu")
+    for p, steps, sub in grid:
+        row = bench(args.task, p, steps, sub, args.quick, rounds=2 if args.quick else 3)
+        rows.append(row)
+        common.write_json(name, payload, args.out)  # after every row
+        print(f"tscem {args.task} P={p:5d} steps={steps}x{sub} {row['median_s']:8.3f} s/iter "
+              f"{row['candidates_per_s']:9.1f} candidates/s rollout share "
+              f"{row['rollout_share']:.2f} compile {row['first_call_s']:.1f} s", flush=True)  # fmt: skip
+    for b in args.rollout_batches:  # the sim helper's rollout benchmark, same process
+        from benchmarks.rollouts import bench_mjx
+
+        payload["rollout_rows"].append(bench_mjx(b, grid[0][1], grid[0][2], repeats=2))
+        print(json.dumps(payload["rollout_rows"][-1]), flush=True)
+        common.write_json(name, payload, args.out)
+    print(f"wrote {common.write_json(name, payload, args.out)}", flush=True)
+    return payload
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,81 @@
+"""Smoke tests of the benchmark code (tiny shapes; the benchmarks themselves never run here).
+
+The peer implementations must compute the same losses as `cia_jax.align.losses`, otherwise
+the timings compare different things; the torch part is skipped when torch is absent.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from benchmarks import common
+from benchmarks import losses as bench_losses
+
+B, M, N, D = 3, 6, 5, 16
+
+
+def _inputs(seed=0):
+    rng = np.random.default_rng(seed)
+    return [rng.standard_normal((B, k, D)).astype(np.float32) for k in (M, N, M, M)]
+
+
+def _jax_losses(name, xs):
+    f = jax.vmap(bench_losses._pair_fn(name))
+    return np.asarray(f(*[jnp.asarray(x) for x in xs[: bench_losses.N_ARGS[name]]]))
+
+
+@pytest.mark.parametrize("name", bench_losses.LOSSES)
+def test_numpy_peer_matches_jax(name):
+    from benchmarks import torch_losses as TL  # the numpy part needs no torch
+
+    xs = _inputs()
+    f, n = TL.NUMPY_LOSSES[name]
+    np.testing.assert_allclose(f(*xs[:n]), _jax_losses(name, xs), rtol=1e-4, atol=1e-5)
+
+
+@pytest.mark.parametrize("name", bench_losses.LOSSES)
+def test_torch_peer_matches_jax_values_and_grads(name):
+    torch = pytest.importorskip("torch")
+    from benchmarks import torch_losses as TL
+
+    xs = _inputs(1)
+    f, n = TL.TORCH_LOSSES[name]
+    zs = [torch.tensor(x, dtype=torch.float64, requires_grad=True) for x in xs[:n]]
+    out = f(*zs)
+    grads = torch.autograd.grad(out.sum(), zs)
+    np.testing.assert_allclose(out.detach().numpy(), _jax_losses(name, xs), rtol=1e-4, atol=1e-5)
+    jf = jax.grad(
+        lambda *z: jnp.sum(jax.vmap(bench_losses._pair_fn(name))(*z)), argnums=tuple(range(n))
+    )
+    jg = jf(*[jnp.asarray(x) for x in xs[:n]])
+    for g, h in zip(jg, grads, strict=True):
+        np.testing.assert_allclose(np.asarray(g), h.numpy(), rtol=1e-3, atol=1e-5)
+
+
+def test_compile_counter_counts_new_shapes_only():
+    f = jax.jit(lambda x: jnp.sin(x) * 2.0)
+    x3, x4 = jnp.ones(3), jnp.ones(4)
+    f(x3).block_until_ready()
+    with common.CompileCounter() as cc:
+        f(x3).block_until_ready()
+    assert cc.count == 0
+    with common.CompileCounter() as cc:
+        f(x4).block_until_ready()
+    assert cc.count == 1
+
+
+def test_bench_one_without_torch_reports_rates_and_no_recompilation():
+    peaks = {"fp32": 1e11, "bytes_per_s": 1e10}
+    row = bench_losses.bench_one(
+        "total", "fwd+bwd", 2, 8, "float32", device="cpu", torch_ok=False, compile_it=False,
+        numpy_it=False, peaks=peaks, rounds=2, target_s=0.001, precision="default",
+    )  # fmt: skip
+    jx = row["impls"]["jax"]
+    assert row["jax_compiles_while_timing"] == 0
+    assert jx["median_s"] > 0 and np.isclose(jx["pairs_per_s"], 2 / jx["median_s"])
+    # The counted FLOPs are at least the three matrix products of the shared pass (x3 for bwd).
+    matmul = 2 * 8 * (4 * 8) * 128 + 2 * 8 * 8 * 129 + 2 * 8 * 8 * 128
+    assert 3 * matmul <= row["flops_per_pair"] <= 3 * 1.3 * matmul
