@@ -49,6 +49,7 @@ def _parser() -> argparse.ArgumentParser:
         help="Realman controller address (--hardware realman/dry-run)",
     )
     ap.add_argument("--robot-port", type=int, default=8080, help="Realman controller port")
+    ap.add_argument("--trials", type=int, default=None, help="evaluation trials (default: the config's, 30)")
     ap.add_argument(
         "--stages",
         default="all",
