@@ -16,6 +16,9 @@ from cia_jax.tasks import TASKS
 STEPS, SUBSTEPS = 20, 10  # 200 physics steps
 TOL_TCP = 2e-3  # m: MJX (float32) vs MuJoCo C (float64), same controls
 TOL_Q = 5e-3  # rad
+# Task progress: a held object's pose is chaotic under float32 vs float64 contact solves
+# (measured 2.8 cm lift difference for grasp over these 200 steps, tcp 1 mm); others ~1e-6.
+TOL_PROGRESS = {"grasp": 0.04}
 # A shift of 5 cm in the direction that takes the hand off the object / handle / marks.
 SHIFTS = {
     "grasp": (0.0, 0.05, 0.0),
@@ -47,7 +50,7 @@ def _check_mjx_vs_c(task):
     assert tcp_err < TOL_TCP, tcp_err
     assert q_err < TOL_Q, q_err
     np.testing.assert_allclose(r.q_cmd, rc.q_cmd, atol=1e-5)  # the same controls
-    np.testing.assert_allclose(r.progress, rc.progress, atol=5e-3)
+    np.testing.assert_allclose(r.progress, rc.progress, atol=TOL_PROGRESS.get(task, 5e-3))
     return fn, r, lay, traj
 
 
