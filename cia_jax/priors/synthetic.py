@@ -54,6 +54,7 @@ def _box_corners(center, half):
     return center + signs * half
 
 
+CHUNK = 16  # videos rendered per compiled call
 REF_SAMPLES = 121  # resolution of the task motion the demonstrator follows
 N_WARP = 6  # time-warp segments
 
@@ -355,16 +356,18 @@ def generate_arrays(task: str, n: int, seed: int) -> list[dict]:
         larger `n` equals video `i` of a smaller one.
     """
     task_defs.check_task(task)
-    keys = jax.vmap(lambda i: jax.random.fold_in(jax.random.PRNGKey(seed), i))(jnp.arange(n))
-    plan_keys, render_keys = jax.vmap(lambda k: jax.random.split(k))(keys).transpose(1, 0, 2)
-    plans = _plan_batch_fn(task)(plan_keys)
-    out = jax.device_get(_render_batch(plans, render_keys))
     videos = []
-    for i in range(n):
-        arrays = _finish(out, i)
-        arrays["target"] = np.asarray(out["target"][i])
-        arrays["contact_point"] = np.asarray(out["contact_point"][i])
-        videos.append(arrays)
+    for start in range(0, n, CHUNK):  # fixed-size chunks: one compilation for any n
+        idx = jnp.arange(start, start + CHUNK)
+        keys = jax.vmap(lambda i: jax.random.fold_in(jax.random.PRNGKey(seed), i))(idx)
+        plan_keys, render_keys = jax.vmap(lambda k: jax.random.split(k))(keys).transpose(1, 0, 2)
+        plans = _plan_batch_fn(task)(plan_keys)
+        out = jax.device_get(_render_batch(plans, render_keys))
+        for i in range(min(CHUNK, n - start)):
+            arrays = _finish(out, i)
+            arrays["target"] = np.asarray(out["target"][i])
+            arrays["contact_point"] = np.asarray(out["contact_point"][i])
+            videos.append(arrays)
     return videos
 
 
