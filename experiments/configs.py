@@ -21,7 +21,7 @@ class RunConfig:
     gan_steps: int = 3000
     traj_steps: int = 64
     directions: int = 6  # K semantic directions
-    substeps: int = 10  # physics steps (4 ms) per trajectory step
+    substeps: int = 20  # physics steps (4 ms) per trajectory step: 64 steps = 5.1 s
     # Adapt
     cem_population: int = 256  # candidates rolled out in MJX per iteration
     cem_executions: int = 20  # elite candidates sent to the robot per iteration (paper: 20)

@@ -161,8 +161,11 @@ class TrialRunner:
             layouts = jax.tree.map(lambda x: jnp.broadcast_to(x, (cfg.population, *jnp.shape(x))), layout)
             robot, _ = self.simulate(layouts, robot_command(self.task, trajs))
             sim_fit = self.fitness(robot, k_rew_sim)
-            order = np.argsort(-np.nan_to_num(sim_fit, nan=-np.inf))[: cfg.executions]
+            ranked = np.argsort(-np.nan_to_num(sim_fit, nan=-np.inf))
+            order = self.select_safe(trial, it, ranked, trajs)
             fits = []
+            if not order:  # nothing safe to try: keep the distribution, policy = best so far
+                self.progress(f"  trial {trial} iter {it}: no candidate passed the safety checks")
             for j, c in enumerate(order):
                 r = self.execute(f"t{trial:03d}/i{it}/e{j:03d}", "candidate", np.asarray(trajs[c]), layout, k_rew,
                                  {"trial": trial, "iteration": it, "k": int(kk[c]), "beta": float(beta[c]),
@@ -170,7 +173,9 @@ class TrialRunner:
                 fits.append(-np.inf if r["reward"] is None else r["reward"])
             kk_e = jnp.asarray([int(kk[c]) for c in order])
             beta_e = jnp.asarray([float(beta[c]) for c in order])
-            state = self.exec_strategy.tell(state, kk_e, beta_e, jnp.asarray(fits, jnp.float32))
+            if order:
+                tell = dataclasses.replace(self.exec_strategy, num_elites=min(cfg.elites, len(order)))
+                state = tell.tell(state, kk_e, beta_e, jnp.asarray(fits, jnp.float32))
             # The policy after this iteration: the best-rewarded execution so far (the reward is
             # the only success signal the method has; the refit mean can fall between elites
             # of different directions).
@@ -180,12 +185,29 @@ class TrialRunner:
             rec = self.execute(f"t{trial:03d}/i{it}/policy", "policy", trajp, layout, k_rew,
                                {"trial": trial, "iteration": it, "k": k_pol, "beta": b_pol})  # fmt: skip
             out[f"iteration_{it}"] = bool(rec["success"])
+            out[f"executed_{it}"] = len(order)
             best = max(fits) if fits else float("nan")
             self.progress(
                 f"  trial {trial} iter {it}: executed {len(order)} elites (best reward {best:.3f}), "
                 f"policy k={k_pol} beta={b_pol:+.2f} success={rec['success']}"
             )
         return out
+
+    def select_safe(self, trial: int, it: int, ranked: np.ndarray, trajs) -> list[int]:
+        """The best-ranked candidates that pass the adapter's safety checks, at most
+        `executions` of them (candidates that would be rejected are never sent)."""
+        rec = self.log.get(f"t{trial:03d}/i{it}/e000")
+        chosen, skipped = [], 0
+        for c in ranked:
+            if len(chosen) == self.cfg.executions:
+                break
+            if self.adapter.validate(robot_command(self.task, np.asarray(trajs[c]))).ok:
+                chosen.append(int(c))
+            else:
+                skipped += 1
+        if skipped and rec is None:
+            self.progress(f"  trial {trial} iter {it}: {skipped} better-ranked candidates failed the safety checks")
+        return chosen
 
     def row_names(self) -> list[str]:
         return ["no_iteration"] + [f"iteration_{i}" for i in range(1, self.cfg.iterations + 1)]

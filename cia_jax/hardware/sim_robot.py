@@ -29,11 +29,12 @@ import jax.numpy as jnp
 import numpy as np
 
 from cia_jax.hardware.base import AdapterBase, Execution, SafetyError
+from cia_jax.hardware.realman import resample
 from cia_jax.hardware.safety import SafetyConfig, check_trajectory
 from cia_jax.priors.format import Priors
 from cia_jax.priors.kinematics import unwrap_axis_angle
-from cia_jax.sim import model as sim_model
 from cia_jax.sim import control, randomize, scenes
+from cia_jax.sim import model as sim_model
 from cia_jax.sim.rollout import rollout_c
 
 DR_FIELDS = ("pair_friction", "dof_damping", "actuator_gainprm", "actuator_biasprm")
@@ -68,22 +69,26 @@ class SimRobot(AdapterBase):
     camera_shift: float = 0.01
     camera_scale: float = 0.02
     perturb: bool = True
+    stream_period_s: float = 0.02
     executions: int = dataclasses.field(default=0, init=False)
 
     def __post_init__(self):
         scenes.check_task(self.task)
-        self.safety = SafetyConfig(dt=self.substeps * sim_model.TIMESTEP)
+        self.safety = SafetyConfig(dt=self.stream_period_s)
 
     def connect(self) -> None:
         scenes.mj_model(self.task)  # builds (and caches) the model
 
     def validate(self, traj, confidence=None):
-        """Shared safety checks, warm-started where the simulated arm starts: the IK of the
-        first frame from the home configuration (as `cia_jax.sim.rollout.initial_state`)."""
-        traj = jnp.asarray(traj, jnp.float32)
-        q0 = control.solve_ik(jnp.asarray(sim_model.HOME_Q, jnp.float32), traj[0, :6])
+        """Shared safety checks on the trajectory as the real arm would stream it (resampled to
+        the controller period `stream_period_s`, as `RealmanRM65` does), warm-started where the
+        simulated arm starts: the IK of the first frame from the home configuration (as
+        `cia_jax.sim.rollout.initial_state`)."""
+        traj = np.asarray(traj, np.float64)
+        q0 = control.solve_ik(jnp.asarray(sim_model.HOME_Q, jnp.float32), jnp.asarray(traj[0, :6], jnp.float32))
+        stream = resample(traj, self.substeps * sim_model.TIMESTEP, self.stream_period_s)
         cfg = dataclasses.replace(self.safety, start_q=tuple(float(x) for x in np.asarray(q0)))
-        return check_trajectory(traj, cfg, confidence=confidence)
+        return check_trajectory(stream, cfg, confidence=confidence)
 
     def true_scene(self, layout: scenes.Layout):
         """The perturbed scene: `(layout, mj_model, camera (shift [2], scale))`."""

@@ -57,7 +57,9 @@ def test_quick_run_killed_and_resumed(tmp_path):
             continue
         expected.append(f"t{t:03d}/init")
         for it in (1, 2):
-            expected += [f"t{t:03d}/i{it}/e{j:03d}" for j in range(cfg["cem_executions"])]
+            n = row[f"executed_{it}"]
+            assert 0 <= n <= cfg["cem_executions"]
+            expected += [f"t{t:03d}/i{it}/e{j:03d}" for j in range(n)]
             expected.append(f"t{t:03d}/i{it}/policy")
     assert sorted(after) == sorted(expected)  # nothing lost
     assert (work / "results.md").exists() and (work / "results.png").stat().st_size > 5000
