@@ -16,7 +16,7 @@ pass is counted as twice the forward; bytes are the compulsory traffic (inputs r
 losses or gradients written). The fraction of roofline is
 `max(flops / peak_flops, bytes / peak_bw) / measured_time`; the peaks are in the JSON.
 
-    python -m benchmarks.losses [--quick] [--out DIR] [--budget-s S]
+    python -m benchmarks.losses [--quick | --short] [--out DIR] [--budget-s S] [--rounds R]
 """
 
 from __future__ import annotations
@@ -213,13 +213,14 @@ def bench_one(name, mode, b, m, dtype, *, device, torch_ok, compile_it, numpy_it
 def grid(quick: bool, gpu: bool, short: bool = False):
     """Configurations `(name, mode, B, M, dtype, torch_compile?)`, most important first.
 
-    `short` (GPU): the acceptance row and a cross-section of the grid, for a short lease.
+    `short`: the acceptance row first (B = 4096 on a GPU, 64 on the CPU, M = N = 64, with
+    torch.compile), then a cross-section of the grid, for a short lease or a quick check.
     """
     if short:
-        big = 4096 if gpu else 1024
+        big = 4096 if gpu else 64
         yield "total", "fwd+bwd", big, 64, "float32", True
         yield "total", "fwd", big, 64, "float32", True
-        for b in (1024, 64, 1) if gpu else (64, 1):
+        for b in (1024, 64, 1) if gpu else (1,):
             for mode in ("fwd+bwd", "fwd"):
                 yield "total", mode, b, 64, "float32", False
         for name in ("tcc", "hic", "monotonic"):
@@ -291,6 +292,7 @@ def main(argv=None) -> dict:
             ("total", mo, b, 64, "tf32", False) for mo in ("fwd", "fwd+bwd") for b in (1024, 4096)
         ]
     name = "losses_gpu" if gpu else ("losses_cpu_quick" if args.quick else "losses_cpu")
+    name += "_short" if args.short and not gpu else ""
     payload = {
         "benchmark": "losses",
         "device": info,
