@@ -216,7 +216,7 @@ def main(argv=None) -> dict:
         "summary": agg,
     }
     (workdir / "results.json").write_text(json.dumps(out, indent=1))
-    (workdir / "tables.md").write_text(tables_markdown(task, agg, args.seeds))
+    (workdir / "tables.md").write_text(tables_markdown(task, agg))
     if "iaa" in methods:
         cfg = dataclasses.replace(base, method="iaa", seed=0)
         plot_alignment(cfg, workdir / "iaa" / "seed0", val_v, workdir / "fig8_alignment.png")

@@ -48,10 +48,14 @@ def test_train_step_runs_and_learns(videos, method):
     key = jax.random.key(1)
     state1, m = step(state, data, key, cfg=cfg)
     assert np.isfinite(float(m["loss"])) and int(state1.step) == 1
-    for _ in range(19):
+    state1, m2 = step(state1, data, key, cfg=cfg)
+    # The first call sees freshly initialised (uncommitted) arrays, later ones step outputs;
+    # from the second call on nothing may compile.
+    compiled = step._cache_size()
+    for _ in range(18):
         state1, m2 = step(state1, data, key, cfg=cfg)  # same batch: the loss must drop
     assert float(m2["loss"]) < float(m["loss"])
-    assert step._cache_size() == 1
+    assert step._cache_size() == compiled <= 2
 
 
 @pytest.mark.slow
