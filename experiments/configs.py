@@ -23,7 +23,7 @@ class RunConfig:
     directions: int = 6  # K semantic directions
     substeps: int = 20  # physics steps (4 ms) per trajectory step: 64 steps = 5.1 s
     # Adapt
-    cem_population: int = 256  # candidates rolled out in MJX per iteration
+    cem_population: int = 64  # candidates rolled out in MJX per iteration (CPU-sized; 1024 on a GPU)
     cem_executions: int = 20  # elite candidates sent to the robot per iteration (paper: 20)
     cem_elites: int = 5
     cem_iterations: int = 2

@@ -50,6 +50,8 @@ def _parser() -> argparse.ArgumentParser:
     )
     ap.add_argument("--robot-port", type=int, default=8080, help="Realman controller port")
     ap.add_argument("--trials", type=int, default=None, help="evaluation trials (default: the config's, 30)")
+    ap.add_argument("--population", type=int, default=None,
+                    help="TS-CEM candidates rolled out in MJX per iteration (default 64; use 1024 on a GPU)")  # fmt: skip
     ap.add_argument(
         "--stages",
         default="all",
@@ -113,6 +115,12 @@ def main(argv: list[str] | None = None) -> int:
             print(f"error: --trials must be >= 1, got {args.trials}", file=sys.stderr)
             return 2
         cfg = dataclasses.replace(cfg, trials=args.trials)
+    if args.population is not None:
+        if args.population < cfg.cem_executions:
+            print(f"error: --population must be >= {cfg.cem_executions} (the executions per iteration), "
+                  f"got {args.population}", file=sys.stderr)  # fmt: skip
+            return 2
+        cfg = dataclasses.replace(cfg, cem_population=args.population)
     stages = (
         {s.strip() for s in args.stages.split(",")}
         if args.stages != "all"
