@@ -104,8 +104,9 @@ def make_adapter(args, cfg, steps_dt: float):
     return RealmanRM65(ip=args.robot_ip, port=args.robot_port, dry_run=args.hardware == "dry-run", traj_dt=steps_dt)
 
 
-def adapt_stage(cfg, learned, workdir: Path, args) -> dict:
-    """All trials; returns the per-trial rows."""
+def adapt_stage(cfg, learned, workdir: Path, args, on_trial=None) -> dict:
+    """All trials; returns the per-trial rows. `on_trial(partial)` is called after each trial
+    with the same dict (so results on disk stay current during a long run)."""
     from cia_jax.adapt.host import AdaptConfig, TrialRunner
     from cia_jax.adapt.log import ExecutionLog
     from cia_jax.priors.synthetic import contact_tcp
@@ -140,16 +141,20 @@ def adapt_stage(cfg, learned, workdir: Path, args) -> dict:
             rates = {k: np.mean([r[k] for r in rows]) for k in runner.row_names()}
             _say(f"[adapt] trial {done}/{cfg.trials}: " + ", ".join(f"{k} {v:.2f}" for k, v in rates.items())
                  + f" (ETA {eta:.0f} s)")  # fmt: skip
+            if on_trial is not None and done < cfg.trials:
+                on_trial({"rows": rows, "row_names": runner.row_names(), "adapt_s": time.time() - t0})
     return {"rows": rows, "row_names": runner.row_names(), "adapt_s": time.time() - t0}
 
 
-def write_results(cfg, workdir: Path, adapt: dict, times: dict, hardware: str) -> dict:
-    """`results.json`, `results.md` and `results.png` in the workdir."""
+def write_results(cfg, workdir: Path, adapt: dict, times: dict, hardware: str, complete: bool = True) -> dict:
+    """`results.json`, `results.md` and `results.png` in the workdir (atomically replaced;
+    `complete` is False while trials are still running)."""
     rows, names = adapt["rows"], adapt["row_names"]
     rates = {k: float(np.mean([r[k] for r in rows])) for k in names}
     out = {
         "task": cfg.task,
         "trials": len(rows),
+        "complete": complete,
         "hardware": hardware,
         "success_rate": rates,
         "wall_time_s": {k: round(v, 1) for k, v in times.items()},
@@ -192,7 +197,10 @@ def run(cfg, priors: list, workdir: Path, stages: set, args, t_start: float) -> 
     learned, t = learn_stage(cfg, priors, workdir)
     times.update(t)
     if "adapt" in stages:
-        adapt = adapt_stage(cfg, learned, workdir, args)
+        def partial(a):
+            write_results(cfg, workdir, a, {**times, "adapt_s": a["adapt_s"]}, args.hardware, complete=False)
+
+        adapt = adapt_stage(cfg, learned, workdir, args, on_trial=partial)
         times["adapt_s"] = adapt["adapt_s"]
         times["total_s"] = time.time() - t_start
         res = write_results(cfg, workdir, adapt, times, args.hardware)

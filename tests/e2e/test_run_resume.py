@@ -39,7 +39,7 @@ def test_quick_run_killed_and_resumed(tmp_path):
         if proc.poll() is None:
             proc.kill()
     before = _ids(log)
-    assert not (work / "results.json").exists()
+    assert not (work / "results.json").exists() or not json.loads((work / "results.json").read_text())["complete"]
     r = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=1200)
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
     assert "resuming:" in r.stdout
@@ -47,7 +47,7 @@ def test_quick_run_killed_and_resumed(tmp_path):
     assert after[: len(before)] == before  # nothing rewritten
     assert len(after) == len(set(after))  # nothing executed twice
     res = json.loads((work / "results.json").read_text())
-    assert res["task"] == "grasp" and res["trials"] == 2
+    assert res["task"] == "grasp" and res["trials"] == 2 and res["complete"]
     assert set(res["success_rate"]) == {"no_iteration", "iteration_1", "iteration_2"}
     expected = []
     cfg = res["config"]
