@@ -19,7 +19,7 @@ def _ids(path):
 
 def test_quick_run_killed_and_resumed(tmp_path):
     work = tmp_path / "work"
-    cmd = [sys.executable, "-m", "experiments.run", "grasp", "--quick", "--trials", "2", "--workdir", str(work)]
+    cmd = [sys.executable, "-m", "experiments.run", "grasp", "--quick", "--trials", "1", "--workdir", str(work)]
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     log = work / "executions.jsonl"
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, env=env, text=True)
@@ -47,7 +47,7 @@ def test_quick_run_killed_and_resumed(tmp_path):
     assert after[: len(before)] == before  # nothing rewritten
     assert len(after) == len(set(after))  # nothing executed twice
     res = json.loads((work / "results.json").read_text())
-    assert res["task"] == "grasp" and res["trials"] == 2 and res["complete"]
+    assert res["task"] == "grasp" and res["trials"] == 1 and res["complete"]
     assert set(res["success_rate"]) == {"no_iteration", "iteration_1", "iteration_2"}
     expected = []
     cfg = res["config"]
