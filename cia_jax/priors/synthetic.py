@@ -26,6 +26,7 @@ from cia_jax import tasks as task_defs
 from cia_jax.priors import kinematics as kin
 from cia_jax.priors.format import Priors, priors_from_arrays
 from cia_jax.priors.smoothing import smooth_priors_arrays
+from cia_jax.sim.rm65 import rot_z
 
 TASKS = task_defs.TASKS
 FPS = 30.0
@@ -40,11 +41,6 @@ N_MARKS = 8  # = cia_jax.sim.scenes.N_MARKS
 def _u(key, lo_hi, shape=()):
     lo, hi = lo_hi
     return jax.random.uniform(key, shape, minval=lo, maxval=hi)
-
-
-def _rz(a):
-    c, s = jnp.cos(a), jnp.sin(a)
-    return jnp.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
 def _box_corners(center, half):
@@ -116,7 +112,7 @@ def plan_from_layout(task: str, lay, key: jax.Array | None) -> dict:
         hinge = closed + jnp.stack([scenes.HANDLE_STANDOFF, -lay.door_width, 0.0])
         door = jnp.array([[dx, dy, dz] for dx in (0.0, 0.03) for dy in (0.0, 1.0) for dz in (-1.0, 1.0)])
         door = hinge + door * jnp.stack([1.0, lay.door_width + 0.03, 0.3]) + jnp.stack([0.0, 0.0, closed[2] - hinge[2]])
-        door = jax.vmap(lambda c: hinge + _rz(a0) @ (c - hinge))(door)
+        door = jax.vmap(lambda c: hinge + rot_z(a0) @ (c - hinge))(door)
         plan.update(hinge=jnp.array(1.0), hinge_pos=hinge, angles=jnp.stack([a0, a1]), corners=door)
     elif task == "wipe":
         marks = jnp.concatenate([lay.marks, jnp.full((N_MARKS, 1), lay.target[2])], axis=1)
@@ -180,7 +176,7 @@ def _wrist_targets(plan, times, t_app, t_knots, u_knots):
         # Object state: attached translation, or the door angle along the contact progress.
         prog = jnp.clip((u - u_on) / jnp.maximum(u_end - u_on, 1e-3), 0.0, 1.0) * (u >= u_on)
         a0, a1 = plan["angles"][0], plan["angles"][1]
-        rz = _rz((a1 - a0) * prog * plan["hinge"])
+        rz = rot_z((a1 - a0) * prog * plan["hinge"])
         disp = jnp.where((u >= u_on) & ~approach, _ref_at(plan, jnp.minimum(u, u_end))[0] - p_on, 0.0)
         g = plan["hinge_pos"]
         corners = jax.vmap(lambda x: g + rz @ (x - g))(plan["corners"]) + disp * plan["attach"]

@@ -23,6 +23,7 @@ import numpy as np
 
 from cia_jax.priors.kinematics import matrix_to_axis_angle
 from cia_jax.sim import hand, scenes
+from cia_jax.sim.rm65 import rot_y, rot_z
 
 GRASP_LEAN = 0.3  # radians the grasping hand (fingers down, palm forward) leans forward
 WIPE_TILT = 0.35  # radians the wiping hand (fingers) points down from horizontal
@@ -31,16 +32,6 @@ FRIDGE_YAW_RATIO = 0.5  # the hand yaws by this fraction of the door angle
 DOOR_OPEN_TARGET = 1.25  # radians the scripted opening aims for (success needs 60 deg)
 PALM_LEFT = np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
 FINGERS_DOWN = np.diag([1.0, -1.0, -1.0])  # palm facing +x, fingers pointing down
-
-
-def _rot_y(a):
-    c, s = jnp.cos(a), jnp.sin(a)
-    return jnp.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
-
-
-def _rot_z(a):
-    c, s = jnp.cos(a), jnp.sin(a)
-    return jnp.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
 def grasp_offset(r: jax.Array) -> jax.Array:
@@ -67,7 +58,7 @@ def reference_trajectory(task: str, layout: scenes.Layout, steps: int) -> jax.Ar
     """`[steps, 7]` scripted trajectory for `layout` (pure; vmappable over layouts)."""
     lay = layout
     if task == "grasp":
-        rot = _rot_y(-GRASP_LEAN) @ jnp.asarray(FINGERS_DOWN)
+        rot = rot_y(-GRASP_LEAN) @ jnp.asarray(FINGERS_DOWN)
         tcp = lay.target - rot @ grasp_offset(lay.half)
         pre = tcp - 0.06 * rot[:, 0] + jnp.array([0.0, 0.0, 0.03])
         up = tcp + jnp.stack([0.0, 0.0, lay.lift])
@@ -94,7 +85,7 @@ def reference_trajectory(task: str, layout: scenes.Layout, steps: int) -> jax.Ar
         angles = a0 + (a1 - a0) * jnp.linspace(0.0, 1.0, n_arc)
 
         def tcp_at(a):
-            rot = _rot_z(FRIDGE_YAW_RATIO * a) @ jnp.asarray(PALM_LEFT)
+            rot = rot_z(FRIDGE_YAW_RATIO * a) @ jnp.asarray(PALM_LEFT)
             h = scenes.door_handle_pos(closed, lay.door_width, a)
             return h - rot @ grasp_offset(jnp.float32(scenes.HANDLE_RADIUS)), rot
 
@@ -106,9 +97,9 @@ def reference_trajectory(task: str, layout: scenes.Layout, steps: int) -> jax.Ar
         grip = [0.0, 0.0, 0.0] + [1.0] * n_arc + [1.0]
         yaw_w = jnp.concatenate([jnp.stack([a0, a0, a0]), angles, angles[-1:]])
         yaw = _interp(steps, times, (FRIDGE_YAW_RATIO * yaw_w)[:, None])[:, 0]
-        rots = jax.vmap(lambda y: matrix_to_axis_angle(_rot_z(y) @ jnp.asarray(PALM_LEFT)))(yaw)
+        rots = jax.vmap(lambda y: matrix_to_axis_angle(rot_z(y) @ jnp.asarray(PALM_LEFT)))(yaw)
     else:  # wipe: open hand pitched down, fingertips pressed onto the board
-        rot = _rot_y(np.pi / 2 + WIPE_TILT)
+        rot = rot_y(np.pi / 2 + WIPE_TILT)
         tip = jnp.array([0.004, 0.0, hand.FINGER_BASE_Z + 0.044 + 0.034])  # middle fingertip
         r_tip = 0.95 * hand.FINGERS[1][4]
 

@@ -99,3 +99,8 @@ def tcp_pose_in_origin(q: jax.Array) -> tuple[jax.Array, jax.Array]:
     p = p + r @ jnp.asarray(TCP_IN_FLANGE, q.dtype)
     rb = jnp.asarray(BASE_ROT_IN_ORIGIN, q.dtype)
     return jnp.asarray(BASE_POS_IN_ORIGIN, q.dtype) + rb @ p, rb @ r
+
+
+# Public elementary rotations (one home for the project's R_y / R_z helpers).
+rot_y = _rot_y
+rot_z = _rot_z
