@@ -41,8 +41,12 @@ class PairSims(NamedTuple):
       s_io: `[M, Mo]` with the object-augmented sequence (`Mo = 0` when absent).
       log_alpha: `[M, N]` log of the soft matching `alpha` (Eq. 3.7), masked over `n`.
       zi_n: `[M, D]` normalised `z_i`.
-      soft_nn: `[M, D + 1]` `alpha @ [z_j | k]`: the soft nearest neighbour `z_hat` (Eq. 3.6)
-        and, in the last column, the matching index `MI` (Eq. index), from one product.
+      soft_nn: `[M, D]` `alpha @ z_j`: the (unnormalised) soft nearest neighbour `z_hat`
+        (Eq. 3.6).
+      match_index: `[M]` the matching index `MI[m] = sum_k k alpha[m, k]` (Eq. index), a fused
+        reduction rather than an extra product column (a `D + 1`-wide product is a misaligned
+        GEMM on GPUs).
+      s_all: `[M, M + N + Ma + Mo]` the single similarity product the blocks are views of.
     """
 
     s_ii: jax.Array
@@ -52,6 +56,8 @@ class PairSims(NamedTuple):
     log_alpha: jax.Array
     zi_n: jax.Array
     soft_nn: jax.Array
+    match_index: jax.Array
+    s_all: jax.Array
 
 
 def normalize(z: jax.Array) -> jax.Array:
@@ -102,8 +108,10 @@ def pair_sims(
     log_alpha = jax.nn.log_softmax(logits, axis=-1)
     # Frame index k counts real frames from 1 (so holes in the mask equal truncation).
     k = jnp.cumsum(mask_j.astype(z_j.dtype))
-    soft_nn = jnp.exp(log_alpha) @ jnp.concatenate([z_j, k[:, None]], axis=1)  # alpha = 0 on pads
-    return PairSims(s_ii, s_ij, s_ia, s_io, log_alpha, zi_n, soft_nn)
+    alpha = jnp.exp(log_alpha)  # 0 on padded frames
+    soft_nn = alpha @ z_j
+    match_index = jnp.sum(alpha * k[None, :], axis=-1)
+    return PairSims(s_ii, s_ij, s_ia, s_io, log_alpha, zi_n, soft_nn, match_index, s)
 
 
 def _masked_mean(x: jax.Array, mask: jax.Array) -> jax.Array:
@@ -113,7 +121,7 @@ def _masked_mean(x: jax.Array, mask: jax.Array) -> jax.Array:
 
 def tcc_from_sims(ps: PairSims, temperature, mask_i: jax.Array) -> jax.Array:
     """TCC from precomputed `pair_sims` (see `tcc_loss`)."""
-    z_hat = normalize(ps.soft_nn[:, :-1])  # [M, D], Eq. 3.6
+    z_hat = normalize(ps.soft_nn)  # [M, D], Eq. 3.6
     logits = jnp.where(mask_i[None, :], (z_hat @ ps.zi_n.T) / temperature, _NEG)  # [M, M]
     ce = -jnp.diagonal(jax.nn.log_softmax(logits, axis=-1))
     return _masked_mean(ce, mask_i)
@@ -126,24 +134,24 @@ def hic_from_sims(ps: PairSims, temperature, mask_i, mask_j, mask_a, mask_o) -> 
     logits_ij = jnp.where(mask_j[None, :], ps.s_ij / temperature, _NEG)
     n_star = jax.lax.stop_gradient(jnp.argmax(logits_ij, axis=-1))  # [M]
     pos = jnp.take_along_axis(logits_ij, n_star[:, None], axis=-1)[:, 0]
+    # One mask over the whole similarity product (its column blocks are i, j, action-aug,
+    # object-aug): no per-block copies are concatenated back together.
+    ma, mo = mask_a.shape[0], mask_o.shape[0]
     not_self = ~jnp.eye(m, dtype=bool) & mask_i[None, :]
     not_pos = (jnp.arange(n)[None, :] != n_star[:, None]) & mask_j[None, :]
-    neg = jnp.concatenate(
-        [
-            jnp.where(not_self, ps.s_ii / temperature, _NEG),
-            jnp.where(not_pos, ps.s_ij / temperature, _NEG),
-            jnp.where(mask_a[None, :], ps.s_ia / temperature, _NEG),
-            jnp.where(mask_o[None, :], ps.s_io / temperature, _NEG),
-        ],
-        axis=-1,
-    )
+    keep = jnp.concatenate(
+        [not_self, not_pos, jnp.broadcast_to(mask_a[None, :], (m, ma)),
+         jnp.broadcast_to(mask_o[None, :], (m, mo))], axis=-1,
+    )  # fmt: skip
+    s_all = ps.s_all[:, : m + n + ma + mo]
+    neg = jnp.where(keep, s_all / temperature, _NEG)
     loss = jax.nn.logsumexp(neg, axis=-1) - pos
     return _masked_mean(loss, mask_i)
 
 
 def monotonic_from_sims(ps: PairSims, mask_i: jax.Array) -> jax.Array:
     """Monotonic loss from precomputed `pair_sims` (see `monotonic_loss`)."""
-    mi = ps.soft_nn[:, -1]  # [M], Eq. index
+    mi = ps.match_index  # [M], Eq. index
     # sum_{m>=2} (MI[m-1] - MI[m]) over the real frames telescopes to MI[first] - MI[last].
     idx = jnp.arange(mask_i.shape[0])
     first = jnp.argmax(mask_i)
@@ -228,8 +236,8 @@ def total_loss(
     """Eq. total-loss: `g_tcc L_tcc + g_hic L_hic + g_mon L_mon`, sharing one similarity pass.
 
     The embeddings are normalised once and all similarity blocks come from a single matrix
-    product (`pair_sims`); `alpha` is computed once and one product `alpha @ [z_j | k]` gives
-    both the soft nearest neighbours of TCC and the matching index of the monotonic loss, so
+    product (`pair_sims`); `alpha` is computed once and gives both the soft nearest neighbours
+    of TCC (`alpha @ z_j`) and the matching index of the monotonic loss (a fused reduction), so
     the whole loss takes three matrix products.
 
     Args:

@@ -211,7 +211,7 @@ def test_zero_vectors_finite():
 
 def test_total_shares_one_similarity_product():
     # total_loss lowers to three matrix products: one similarity product of z_i against all
-    # keys, alpha @ [z_j | k] (soft neighbours and matching index), z_hat @ z_i^T.
+    # keys, alpha @ z_j (soft neighbours), z_hat @ z_i^T; the matching index is a reduction.
     rng = np.random.default_rng(7)
     z = [jnp.asarray(rng.normal(size=(k, 8)), jnp.float32) for k in (6, 5, 6, 6)]
     hlo = jax.jit(lambda *a: losses.total_loss(*a)[0]).lower(*z).as_text()
