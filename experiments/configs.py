@@ -39,7 +39,7 @@ def get_config(task: str, quick: bool = False) -> RunConfig:
     if quick:
         cfg = dataclasses.replace(
             cfg, n_videos=32, align_steps=60, gan_steps=1200, cem_population=32, cem_executions=6,
-            cem_elites=3, trials=4, reward_demos=2, quick=True,
+            cem_elites=3, trials=4, reward_demos=4, quick=True,
         )  # fmt: skip
     return cfg
 

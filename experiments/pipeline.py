@@ -127,7 +127,8 @@ def adapt_stage(cfg, learned, workdir: Path, args, on_trial=None) -> dict:
         _say(f"[adapt] resuming: {len(log)} executions already recorded in {log.path}")
     dt = cfg.substeps * sim_model.TIMESTEP
     adapter = make_adapter(args, cfg, dt)
-    runner = TrialRunner(cfg.task, learned, acfg, simulate, adapter, lambda lay: contact_tcp(cfg.task, lay), log, _say)
+    runner = TrialRunner(cfg.task, learned, acfg, simulate, adapter, lambda lay: contact_tcp(cfg.task, lay), log, _say,
+                         plan_dt=dt)  # fmt: skip
     rows = []
     t0 = time.time()
     novel = jax.random.PRNGKey(cfg.seed + NOVEL_SEED_OFFSET)

@@ -12,6 +12,17 @@
    best-rewarded execution so far `G(v_init + beta* n_k*)`: its success is the `iteration_i`
    row. (Success flags are only recorded; nothing in the loop reads them.)
 
+Two choices the paper leaves open (both departures are recorded in the README):
+
+- Feasible plans (`plan_dt` given, as `experiments.run` does): every generated trajectory is
+  replaced by the joint-speed-limited path the controller commands for it
+  (`cia_jax.adapt.feasible`), and that plan is what MJX ranks, the safety checks see and the
+  adapter executes; the log keeps `G(v)` beside it as `generated`.
+- One reward per trial: the human demonstrations the reward averages over are drawn once per
+  trial, so the rewards of `G(v_init)`, of the candidates of every iteration and of the policies
+  are comparable; the policy of an iteration is the best-rewarded execution so far, `G(v_init)`
+  included.
+
 Every execution goes to the `ExecutionLog` before the next one starts; a resumed trial reads
 recorded executions back instead of executing them again. The candidate draws depend only on
 the seeds and on recorded rewards, so a resumed trial replays the same plan.
@@ -27,6 +38,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from cia_jax.adapt.feasible import feasible_plans
 from cia_jax.adapt.log import ExecutionLog
 from cia_jax.adapt.reward import alignment_fitness
 from cia_jax.adapt.tscem import TSCEM
@@ -90,13 +102,25 @@ class TrialRunner:
       contact_target: `fn(layout) -> [3]` tool position at contact (the inversion's target).
       log: the `ExecutionLog`.
       progress: `fn(str)` for progress lines.
+      fitness_fn: optional `fn(robot Priors [B, T], key) -> [B]` fitness (higher is better) that
+        replaces the IAAformer alignment fitness everywhere (ablation "w/o IAAformer"); it
+        receives the priors with rotations already unwrapped. None: the alignment fitness.
+      init_latent_fn: optional `fn(layout, key) -> [8]` initial latent that replaces GAN
+        inversion (ablation "w/o inversion"); the confidence gate is then skipped (the row's
+        `confidence` is 1.0) and `inversion_error_m` is `L_inv` of that latent. None: inversion.
+      plan_dt: control period (seconds per trajectory row). When given, every generated
+        trajectory is replaced by its feasible plan (`cia_jax.adapt.feasible`) before it is
+        simulated, checked and executed; None sends `G(v)` as it is (the paper's loop).
     """
 
     def __init__(self, task, learned: Learned, cfg: AdaptConfig, simulate: Callable, adapter, contact_target: Callable,
-                 log: ExecutionLog, progress: Callable[[str], None] = print):  # fmt: skip
+                 log: ExecutionLog, progress: Callable[[str], None] = print, fitness_fn: Callable | None = None,
+                 init_latent_fn: Callable | None = None, plan_dt: float | None = None):  # fmt: skip
         self.task, self.learned, self.cfg = task, learned, cfg
         self.simulate, self.adapter, self.contact_target = simulate, adapter, contact_target
         self.log, self.progress = log, progress
+        self.fitness_fn, self.init_latent_fn = fitness_fn, init_latent_fn
+        self.plan_dt = plan_dt
         self.strategy = TSCEM(
             num_directions=int(learned.directions.shape[0]),
             popsize=cfg.population,
@@ -107,11 +131,20 @@ class TrialRunner:
         self._gen = jax.jit(jax.vmap(lambda v: generate(learned.gan_params, v)))
 
     # -- pieces -------------------------------------------------------------------------
+    def plans(self, latents: jax.Array) -> tuple[jax.Array, jax.Array]:
+        """`(generated [B, steps, 7], to_execute [B, steps, 7])` for latents `[B, 8]`."""
+        gen = self._gen(latents)
+        if self.plan_dt is None:
+            return gen, gen
+        return gen, feasible_plans(gen, self.plan_dt)
+
     def fitness(self, robot: Priors, key: jax.Array) -> np.ndarray:
         """Alignment fitness `[B]` of a padded batch of robot priors (rotations unwrapped in
         time, as the human priors are)."""
         lr = self.learned
         robot = robot.replace(wrist_rot=jax.vmap(unwrap_axis_angle)(robot.wrist_rot))
+        if self.fitness_fn is not None:
+            return np.asarray(self.fitness_fn(robot, key), np.float32)
         f = alignment_fitness(lr.iaa_params, robot, lr.z_human, lr.mask_human, key, lr.iaa_config, self.cfg.n_demos)
         return np.asarray(f)
 
@@ -122,6 +155,8 @@ class TrialRunner:
             return rec
         t0 = time.time()
         record = {"id": rec_id, "kind": kind, "trajectory": np.asarray(traj).round(5), **extra}
+        if "generated" in record:
+            record["generated"] = np.asarray(record["generated"]).round(5)
         try:
             ex = self.adapter.execute(robot_command(self.task, np.asarray(traj)), layout=layout)
         except SafetyError as e:
@@ -140,27 +175,37 @@ class TrialRunner:
         cfg, lr = self.cfg, self.learned
         k_inv, k_cem = jax.random.split(jax.random.fold_in(key, trial))
         target = jnp.asarray(self.contact_target(layout))[None]
-        inv = inversion.invert(lr.gan_params, target, k_inv, restarts=cfg.restarts)
-        v_init = inv.v[0]
-        conf = float(inv.confidence[0])
-        out = {"trial": trial, "confidence": conf, "inversion_error_m": float(inv.loss[0])}
+        if self.init_latent_fn is None:
+            inv = inversion.invert(lr.gan_params, target, k_inv, restarts=cfg.restarts)
+            v_init, conf, err = inv.v[0], float(inv.confidence[0]), float(inv.loss[0])
+        else:  # an ablation's initial latent: no inversion, no confidence gate
+            v_init = jnp.asarray(self.init_latent_fn(layout, k_inv), jnp.float32)
+            conf, err = 1.0, float(inversion.inversion_loss(lr.gan_params, v_init, target[0]))
+        out = {"trial": trial, "confidence": conf, "inversion_error_m": err}
         if conf < cfg.min_confidence:
             self.progress(f"  trial {trial}: rejected by inversion (confidence {conf:.3f} < {cfg.min_confidence})")
             out.update(rejected=True, **{name: False for name in self.row_names()})
             return out
-        traj0 = np.asarray(self._gen(v_init[None])[0])
-        rec = self.execute(f"t{trial:03d}/init", "policy", traj0, layout, jax.random.fold_in(k_cem, 0),
-                           {"trial": trial, "iteration": 0})  # fmt: skip
+        gen0, plan0 = (np.asarray(x[0]) for x in self.plans(v_init[None]))
+        # One reward per trial: the same randomly chosen human demonstrations score every
+        # execution and every simulated candidate of this trial, so rewards of different
+        # iterations (and of G(v_init)) are comparable and "best so far" means something.
+        k_rew = jax.random.fold_in(k_cem, 0)
+        rec = self.execute(f"t{trial:03d}/init", "policy", plan0, layout, k_rew,
+                           {"trial": trial, "iteration": 0, **self._generated(gen0)})  # fmt: skip
         out["no_iteration"] = bool(rec["success"])
         state = self.strategy.init(lr.directions, v_init)
+        if rec["reward"] is not None:  # G(v_init) (beta = 0) is the best so far until beaten
+            state = state.replace(best_fitness=jnp.asarray(rec["reward"], jnp.float32))
         for it in range(1, cfg.iterations + 1):
             k_it = jax.random.fold_in(k_cem, it)
-            k_ask, k_rew_sim, k_rew = jax.random.split(k_it, 3)
+            k_ask = jax.random.fold_in(k_it, 1)
             latents, kk, beta, state = self.strategy.ask(state, k_ask)
-            trajs = self._gen(latents)
+            gens, trajs = self.plans(latents)
             layouts = jax.tree.map(lambda x: jnp.broadcast_to(x, (cfg.population, *jnp.shape(x))), layout)
-            robot, _ = self.simulate(layouts, robot_command(self.task, trajs))
-            sim_fit = self.fitness(robot, k_rew_sim)
+            robot, sim_success = self.simulate(layouts, robot_command(self.task, trajs))
+            sim_fit = self.fitness(robot, k_rew)
+            sim_success = np.asarray(sim_success)
             ranked = np.argsort(-np.nan_to_num(sim_fit, nan=-np.inf))
             order = self.select_safe(trial, it, ranked, trajs)
             fits = []
@@ -169,7 +214,8 @@ class TrialRunner:
             for j, c in enumerate(order):
                 r = self.execute(f"t{trial:03d}/i{it}/e{j:03d}", "candidate", np.asarray(trajs[c]), layout, k_rew,
                                  {"trial": trial, "iteration": it, "k": int(kk[c]), "beta": float(beta[c]),
-                                  "sim_reward": float(sim_fit[c])})  # fmt: skip
+                                  "sim_reward": float(sim_fit[c]), "sim_success": bool(sim_success[c]),
+                                  **self._generated(gens[c])})  # fmt: skip
                 fits.append(-np.inf if r["reward"] is None else r["reward"])
             kk_e = jnp.asarray([int(kk[c]) for c in order])
             beta_e = jnp.asarray([float(beta[c]) for c in order])
@@ -181,9 +227,10 @@ class TrialRunner:
             # of different directions).
             k_pol, b_pol = int(state.best_k), float(state.best_beta)
             v_pol = v_init + b_pol * lr.directions[k_pol]
-            trajp = np.asarray(self._gen(v_pol[None])[0])
+            genp, trajp = (np.asarray(x[0]) for x in self.plans(v_pol[None]))
             rec = self.execute(f"t{trial:03d}/i{it}/policy", "policy", trajp, layout, k_rew,
-                               {"trial": trial, "iteration": it, "k": k_pol, "beta": b_pol})  # fmt: skip
+                               {"trial": trial, "iteration": it, "k": k_pol, "beta": b_pol,
+                                **self._generated(genp)})  # fmt: skip
             out[f"iteration_{it}"] = bool(rec["success"])
             out[f"executed_{it}"] = len(order)
             best = max(fits) if fits else float("nan")
@@ -208,6 +255,10 @@ class TrialRunner:
         if skipped and rec is None:
             self.progress(f"  trial {trial} iter {it}: {skipped} better-ranked candidates failed the safety checks")
         return chosen
+
+    def _generated(self, gen) -> dict:
+        """`{"generated": G(v)}` for the log record when a feasible plan is executed instead."""
+        return {} if self.plan_dt is None else {"generated": np.asarray(gen)}
 
     def row_names(self) -> list[str]:
         return ["no_iteration"] + [f"iteration_{i}" for i in range(1, self.cfg.iterations + 1)]

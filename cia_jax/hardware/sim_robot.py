@@ -35,9 +35,15 @@ from cia_jax.priors.format import Priors
 from cia_jax.priors.kinematics import unwrap_axis_angle
 from cia_jax.sim import control, randomize, scenes
 from cia_jax.sim import model as sim_model
-from cia_jax.sim.rollout import rollout_c
+from cia_jax.sim.rollout import ik_seeds, rollout_c
 
 DR_FIELDS = ("pair_friction", "dof_damping", "actuator_gainprm", "actuator_biasprm")
+
+
+@jax.jit
+def _start_ik(pose: jax.Array) -> jax.Array:
+    """`[6]` joints where the simulated arm starts for a first frame `pose [6]`."""
+    return control.solve_ik_multi(pose, ik_seeds())
 
 
 def _scene_key(layout: scenes.Layout, seed: int) -> jax.Array:
@@ -82,10 +88,11 @@ class SimRobot(AdapterBase):
     def validate(self, traj, confidence=None):
         """Shared safety checks on the trajectory as the real arm would stream it (resampled to
         the controller period `stream_period_s`, as `RealmanRM65` does), warm-started where the
-        simulated arm starts: the IK of the first frame from the home configuration (as
-        `cia_jax.sim.rollout.initial_state`)."""
+        simulated arm starts: the IK of the first frame from the rollout's fixed seeds
+        (`cia_jax.sim.rollout.initial_state`; a single seed at the home configuration can miss
+        a start pose the arm does reach)."""
         traj = np.asarray(traj, np.float64)
-        q0 = control.solve_ik(jnp.asarray(sim_model.HOME_Q, jnp.float32), jnp.asarray(traj[0, :6], jnp.float32))
+        q0 = _start_ik(jnp.asarray(traj[0, :6], jnp.float32))
         stream = resample(traj, self.substeps * sim_model.TIMESTEP, self.stream_period_s)
         cfg = dataclasses.replace(self.safety, start_q=tuple(float(x) for x in np.asarray(q0)))
         return check_trajectory(stream, cfg, confidence=confidence)
