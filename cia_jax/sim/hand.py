@@ -5,7 +5,8 @@ along +z), the fingers curl toward `+x` (the palm normal), the thumb sits on the
 Six actuated DoF as on the Inspire RH56 hand, in the SDK's order (REALMAN.md): pinky, ring,
 middle, index, thumb bend, thumb rotation. The distal joints follow the proximal ones through
 joint equality constraints with the Inspire coupling ratios. The paper drives the hand with a
-1-D open/close command `g` in [0, 1] (`hand_targets`).
+1-D open/close command `g` in [0, 1] (`hand_targets`), mapped through a closing synergy: the
+thumb swings into opposition before it bends (see `SYNERGY_START`).
 
 Lengths in metres, angles in radians, masses in kilograms.
 """
@@ -35,6 +36,13 @@ THUMB_DISTAL_RATIO = 1.13
 ACTUATED = ("pinky_prox", "ring_prox", "middle_prox", "index_prox", "thumb_bend", "thumb_rot")
 OPEN_POSE = np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.2])
 CLOSED_POSE = np.array([1.5, 1.5, 1.5, 1.5, 1.0, 1.6])
+# Closing synergy of the 1-D command: actuator j moves from its open to its closed target while
+# g runs over [SYNERGY_START[j], SYNERGY_END[j]]. The thumb swings into opposition first (over
+# g in [0, 0.5], still unbent, so it passes above an object held against the palm) and bends
+# last (g in [0.4, 1]); rotating and bending it together swept the bending thumb along the
+# object and pushed long objects (capsules) out of the hand sideways.
+SYNERGY_START = np.array([0.0, 0.0, 0.0, 0.0, 0.4, 0.0])
+SYNERGY_END = np.array([1.0, 1.0, 1.0, 1.0, 1.0, 0.5])
 FINGER_KP = 1.5  # N m / rad
 FINGER_ARMATURE = 0.002  # kg m^2, reflected rotor inertia of the linear actuators
 FINGER_DAMPING = 0.05  # N m s / rad
@@ -142,6 +150,13 @@ def hand_geom_names() -> tuple[str, ...]:
 
 
 def hand_targets(g: jax.Array) -> jax.Array:
-    """Joint targets `[6]` (radians, `ACTUATED` order) for the 1-D command `g` in [0, 1]."""
-    g = jnp.clip(g, 0.0, 1.0)
-    return jnp.asarray(OPEN_POSE) + g * jnp.asarray(CLOSED_POSE - OPEN_POSE)
+    """Joint targets `[6]` (radians, `ACTUATED` order) for the 1-D command `g` in [0, 1].
+
+    `OPEN_POSE` at g = 0, `CLOSED_POSE` at g = 1, each actuator linear over its synergy window
+    (`SYNERGY_START`, `SYNERGY_END`) in between.
+    """
+    g = jnp.clip(jnp.asarray(g, jnp.float32), 0.0, 1.0)
+    lo, hi = jnp.asarray(SYNERGY_START, jnp.float32), jnp.asarray(SYNERGY_END, jnp.float32)
+    s = jnp.clip((g - lo) / (hi - lo), 0.0, 1.0)
+    span = jnp.asarray(CLOSED_POSE - OPEN_POSE, jnp.float32)
+    return jnp.asarray(OPEN_POSE, jnp.float32) + s * span

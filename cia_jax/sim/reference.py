@@ -28,8 +28,12 @@ from cia_jax.sim.rm65 import rot_y, rot_z
 GRASP_LEAN = 0.3  # radians the grasping hand (fingers down, palm forward) leans forward
 WIPE_TILT = 0.35  # radians the wiping hand (fingers) points down from horizontal
 WIPE_PRESS = 0.006  # metres the fingers are pushed into the board
-FRIDGE_YAW_RATIO = 0.5  # the hand yaws by this fraction of the door angle
+FRIDGE_YAW_RATIO = 0.7  # the hand yaws by this fraction of the door angle (0.6-0.85 all
+# give >= 94 % scripted close_fridge success over 100 draws; 0.5 lost the arm to a joint limit)
 DOOR_OPEN_TARGET = 1.25  # radians the scripted opening aims for (success needs 60 deg)
+DOOR_CLOSE_TARGET = -0.06  # radians the scripted closing aims for (success needs < 5 deg;
+# aiming past closed, into the hinge stop at -0.05, keeps pushing where the grip lags)
+FRIDGE_PRE = 0.05  # metres the hand starts behind the handle, against the palm normal
 PALM_LEFT = np.array([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
 FINGERS_DOWN = np.diag([1.0, -1.0, -1.0])  # palm facing +x, fingers pointing down
 
@@ -78,7 +82,8 @@ def reference_trajectory(task: str, layout: scenes.Layout, steps: int) -> jax.Ar
         rots = jnp.broadcast_to(matrix_to_axis_angle(rot), (steps, 3))
     elif task in ("open_fridge", "close_fridge"):
         a0 = lay.angle if task == "close_fridge" else jnp.float32(0.0)
-        a1 = jnp.float32(-0.03) if task == "close_fridge" else jnp.float32(DOOR_OPEN_TARGET)
+        a1 = DOOR_CLOSE_TARGET if task == "close_fridge" else DOOR_OPEN_TARGET
+        a1 = jnp.float32(a1)
         closed = scenes.closed_handle_pos(task, lay)
         n_arc = 8
         arc_t = np.linspace(0.42, 0.9, n_arc)
@@ -90,7 +95,7 @@ def reference_trajectory(task: str, layout: scenes.Layout, steps: int) -> jax.Ar
             return h - rot @ grasp_offset(jnp.float32(scenes.HANDLE_RADIUS)), rot
 
         tcp0, rot0 = tcp_at(a0)
-        pre = tcp0 - 0.07 * rot0[:, 0]
+        pre = tcp0 - FRIDGE_PRE * rot0[:, 0]
         arc = [tcp_at(a)[0] for a in angles]
         times = [0.0, 0.2, 0.3, *arc_t.tolist(), 1.0]
         pos = [pre, tcp0, tcp0, *arc, arc[-1]]

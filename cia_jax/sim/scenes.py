@@ -399,10 +399,49 @@ def apply_layout(task: str, m: mjx.Model, layout: Layout) -> tuple[mjx.Model, ja
         mz = jnp.full((N_MARKS, 1), 2 * BOARD_HALF[2])
         geom_pos = geom_pos.at[i["marks"]].set(jnp.concatenate([rel, mz], axis=1))
     m = m.replace(body_pos=body_pos, geom_size=geom_size, geom_pos=geom_pos)
-    return m, qpos
+    return _refresh_bounds(task, m), qpos
 
 
-LAYOUT_FIELDS = ("body_pos", "geom_size", "geom_pos", "body_mass", "body_inertia", "jnt_range")
+def _refresh_bounds(task: str, m: mjx.Model) -> mjx.Model:
+    """Recomputes `geom_rbound` / `geom_aabb` of the geoms whose size a layout sets.
+
+    MuJoCo C culls every explicit pair whose bounding spheres (`geom_rbound` + margin) do not
+    overlap before running the narrow phase, so a geom grown by the layout must grow its
+    bounding sphere too, or its contacts silently vanish in `mj_step` (MJX runs every pair).
+    Sphere: r; capsule: r + half-length; box: |half-sizes| (MuJoCo's definitions).
+    """
+    i = ids(task)
+    if task == "grasp":
+        gids = list(i["obj_geoms"])
+    elif task in ("open_drawer", "close_drawer"):
+        gids = [i["front"], i["box"]]
+    elif task in ("open_fridge", "close_fridge"):
+        gids = [i["panel"], i["shell"]]
+    else:
+        return m
+    types = mj_model(task).geom_type
+    rbound, aabb = m.geom_rbound, m.geom_aabb
+    for g in gids:
+        s = m.geom_size[g]
+        t = types[g]
+        if t == mujoco.mjtGeom.mjGEOM_SPHERE:
+            rb, half = s[0], jnp.stack([s[0], s[0], s[0]])
+        elif t == mujoco.mjtGeom.mjGEOM_CAPSULE:
+            rb, half = s[0] + s[1], jnp.stack([s[0], s[0], s[0] + s[1]])
+        elif t == mujoco.mjtGeom.mjGEOM_BOX:
+            rb, half = jnp.linalg.norm(s), s
+        else:  # pragma: no cover - the scenes size no other geom types
+            raise ValueError(f"_refresh_bounds: unsupported geom type {t}")
+        rbound = rbound.at[g].set(rb)
+        aabb = aabb.at[g].set(jnp.concatenate([jnp.zeros(3, aabb.dtype), half]))
+    return m.replace(geom_rbound=rbound, geom_aabb=aabb)
+
+
+# geom_rbound / geom_aabb must travel with geom_size: MuJoCo C culls pairs with them.
+LAYOUT_FIELDS = (
+    "body_pos", "geom_size", "geom_pos", "body_mass", "body_inertia", "jnt_range",
+    "geom_rbound", "geom_aabb",
+)  # fmt: skip
 
 
 def to_mj_model(task: str, m: mjx.Model, fields=LAYOUT_FIELDS) -> mujoco.MjModel:

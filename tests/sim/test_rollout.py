@@ -1,9 +1,13 @@
 """Rollouts: MJX against MuJoCo C, robot priors, scripted references succeed, shifted ones fail.
 
-MJX compiles slowly on the CPU, so the default suite runs MJX on one scene (open_drawer, 20
-rows x 10 substeps = 200 physics steps) and the scripted-reference checks on the MuJoCo C twin
-(same model, same float32 controller); every scene in MJX is `slow`.
+MJX compiles slowly on the CPU (about 40-110 s per scene), so the default suite runs MJX
+against MuJoCo C on one scene (open_drawer, 20 rows x 10 substeps = 200 physics steps) and the
+other five scenes are `slow` (`pytest -m slow tests/sim/test_rollout.py -k mjx_matches -s`
+prints the deviations); the scripted-reference checks run on the MuJoCo C twin (same model,
+same float32 controller).
 """
+
+import time
 
 import jax
 import jax.numpy as jnp
@@ -14,11 +18,34 @@ from cia_jax.sim import model, reference, rollout, scenes
 from cia_jax.tasks import TASKS
 
 STEPS, SUBSTEPS = 20, 10  # 200 physics steps
-TOL_TCP = 2e-3  # m: MJX (float32) vs MuJoCo C (float64), same controls
-TOL_Q = 5e-3  # rad
-# Task progress: a held object's pose is chaotic under float32 vs float64 contact solves
-# (measured 2.8 cm lift difference for grasp over these 200 steps, tcp 1 mm); others ~1e-6.
-TOL_PROGRESS = {"grasp": 0.04}
+# MJX vs MuJoCo C on the same model, layout and controls, rows 40-60 of the reference (the
+# contact-rich part: closing on the object / handle / board and moving it), 200 physics steps.
+# The controller is open loop in the commanded joints, so q_cmd is identical by construction
+# (checked to 1e-5); what differs is float32 (MJX) against float64 (C) physics. Measured maxima
+# over the 200 steps (seed 1000 layouts, CPU, MuJoCo / MJX 3.x in .venv):
+#   scene         |tcp| m   |q| rad   |object| m  |progress|
+#   open_drawer   1.5e-6    2.6e-6    2.1e-7      2.1e-7 m
+#   close_drawer  4.7e-6    8.3e-6    1.8e-7      1.9e-7 m
+#   open_fridge   4.6e-6    8.5e-6    -           2.6e-6 rad
+#   close_fridge  1.8e-4    4.9e-4    -           1.2e-4 rad
+#   grasp         1.1e-4    1.1e-4    5.0e-4      3.0e-4 m
+#   wipe          2.1e-7    2.4e-7    0 (static)  0 (same marks erased)
+# (`object` is the task body's position: the free object, the drawer; the door body sits on the
+# hinge and the board is fixed, so for those the object state is the progress: hinge angle,
+# erased fraction.) Divergence grows with contact: the arm and a hinge / slide only jitter, but
+# a grasped object's hold is statically indeterminate, so rounding differences pick slightly
+# different contact forces and its pose drifts; the tolerances are about 4x the measured maxima
+# so that a real disagreement (a missing contact pair, a different solver setting) fails while
+# rounding does not. (Before `scenes._refresh_bounds`, C culled hand contacts with resized
+# spheres / capsules by their stale `geom_rbound` while MJX kept them: 2.8 cm of lift
+# difference on this capsule layout, which an earlier 4 cm tolerance let pass.)
+TOL_TCP = 1e-3  # m
+TOL_Q = 2e-3  # rad
+TOL_OBJ = {"grasp": 2e-3}  # m
+TOL_OBJ_DEFAULT = 1e-4  # m
+TOL_PROGRESS = {"grasp": 2e-3, "open_fridge": 1e-3, "close_fridge": 1e-3, "wipe": 1e-6}
+TOL_PROGRESS_DEFAULT = 1e-4  # m of drawer travel
+MAX_CONTACT_ROWS_DIFFERENT = 1  # the contact flag may flip one row earlier / later (measured 0)
 # A shift of 5 cm in the direction that takes the hand off the object / handle / marks.
 SHIFTS = {
     "grasp": (0.0, 0.05, 0.0),
@@ -40,17 +67,36 @@ def _layout_and_traj(task, seed, steps):
 
 
 def _check_mjx_vs_c(task):
+    """MJX vs MuJoCo C on rows 40-60 of the 100-row reference (closing on the object / handle /
+    board and moving it): 20 rows x 10 substeps = 200 physics steps."""
     lay, traj = _layout_and_traj(task, 0, 100)
-    traj = traj[40:60]  # the contact-rich part: closing on the object and moving it
+    traj = traj[40:60]
     fn = rollout.make_rollout(task, STEPS, SUBSTEPS)
-    r = fn(lay, traj)
+    t0 = time.time()
+    r = jax.block_until_ready(fn(lay, traj))
+    t_mjx = time.time() - t0
+    t0 = time.time()
     rc = rollout.rollout_c(task, lay, traj, SUBSTEPS)
-    tcp_err = np.abs(np.asarray(r.priors.wrist_pos) - np.asarray(rc.priors.wrist_pos)).max()
-    q_err = np.abs(np.asarray(r.q) - np.asarray(rc.q)).max()
-    assert tcp_err < TOL_TCP, tcp_err
-    assert q_err < TOL_Q, q_err
+    t_c = time.time() - t0
+    dev = {
+        "tcp": np.abs(np.asarray(r.priors.wrist_pos) - np.asarray(rc.priors.wrist_pos)).max(),
+        "q": np.abs(np.asarray(r.q) - np.asarray(rc.q)).max(),
+        "obj": np.abs(np.asarray(r.object_pos) - np.asarray(rc.object_pos)).max(),
+        "progress": np.abs(np.asarray(r.progress) - np.asarray(rc.progress)).max(),
+        "contact_rows": np.abs(np.asarray(r.priors.contact) - np.asarray(rc.priors.contact)).sum(),
+    }
+    print(
+        f"\nMJX vs C {task}: max |tcp| {dev['tcp']:.2e} m, |q| {dev['q']:.2e} rad, "
+        f"|object| {dev['obj']:.2e} m, |progress| {dev['progress']:.2e}, contact flag differs "
+        f"in {dev['contact_rows']:.0f}/{STEPS} rows; MJX {t_mjx:.1f} s (incl. compile), "
+        f"C {t_c:.1f} s"
+    )
     np.testing.assert_allclose(r.q_cmd, rc.q_cmd, atol=1e-5)  # the same controls
-    np.testing.assert_allclose(r.progress, rc.progress, atol=TOL_PROGRESS.get(task, 5e-3))
+    assert dev["tcp"] < TOL_TCP, dev
+    assert dev["q"] < TOL_Q, dev
+    assert dev["obj"] < TOL_OBJ.get(task, TOL_OBJ_DEFAULT), dev
+    assert dev["progress"] < TOL_PROGRESS.get(task, TOL_PROGRESS_DEFAULT), dev
+    assert dev["contact_rows"] <= MAX_CONTACT_ROWS_DIFFERENT, dev
     return fn, r, lay, traj
 
 
@@ -77,6 +123,8 @@ def test_mjx_matches_mujoco_c_and_priors_are_valid():
 @pytest.mark.slow
 @pytest.mark.parametrize("task", [t for t in TASKS if t != "open_drawer"])
 def test_mjx_matches_mujoco_c_every_scene(task):
+    """The other five scenes (grasp, close_drawer, open_fridge, close_fridge, wipe), each 200
+    physics steps in MJX and MuJoCo C; tolerances at the top of this module."""
     _check_mjx_vs_c(task)
 
 

@@ -131,3 +131,39 @@ def test_erase_marks_needs_contact_within_radius():
     far = pos.at[0, 0].add(success.ERASE_RADIUS)
     er = success.erase_marks("wipe", jnp.zeros(2, bool), marks, far, jnp.array([True, True]))
     np.testing.assert_array_equal(er, [False, True])
+
+
+@pytest.mark.parametrize("shape", [0, 1, 2])
+def test_laid_out_geom_bounds_match_mujoco_compiler(shape):
+    """MuJoCo C culls an explicit pair by `geom_rbound` before the narrow phase, so a geom the
+    layout resizes must carry the bounding sphere / box MuJoCo's compiler gives that size (a
+    stale one silently removed every hand contact with large spheres and capsules)."""
+    lay = scenes.sample_layout("grasp", jax.random.PRNGKey(5)).replace(
+        shape=jnp.int32(shape), half=jnp.float32(0.035)
+    )
+    mx, _ = scenes.apply_layout("grasp", scenes.mjx_model("grasp"), lay)
+    mj = scenes.to_mj_model("grasp", mx)
+    for gid in scenes.ids("grasp")["obj_geoms"]:
+        t, size = mujoco.mjtGeom(mj.geom_type[gid]).name[7:].lower(), mj.geom_size[gid]
+        n = {"sphere": 1, "capsule": 2, "box": 3}[t]
+        ref = mujoco.MjModel.from_xml_string(
+            f'<mujoco><worldbody><geom type="{t}" size="{" ".join(map(str, size[:n]))}"/>'
+            "</worldbody></mujoco>"
+        )
+        np.testing.assert_allclose(mj.geom_rbound[gid], ref.geom_rbound[0], rtol=1e-5)
+        np.testing.assert_allclose(mj.geom_aabb[gid], ref.geom_aabb[0], rtol=1e-5, atol=1e-9)
+    np.testing.assert_allclose(np.asarray(mx.geom_rbound), mj.geom_rbound, rtol=1e-5)
+
+
+def test_hand_synergy_thumb_swings_before_it_bends():
+    from cia_jax.sim import hand
+
+    np.testing.assert_allclose(hand.hand_targets(0.0), hand.OPEN_POSE, atol=1e-6)
+    np.testing.assert_allclose(hand.hand_targets(1.0), hand.CLOSED_POSE, atol=1e-6)
+    rot, bend = hand.ACTUATED.index("thumb_rot"), hand.ACTUATED.index("thumb_bend")
+    half = np.asarray(hand.hand_targets(0.5))
+    assert half[rot] == pytest.approx(hand.CLOSED_POSE[rot])  # in opposition at g = 0.5
+    assert half[bend] < 0.2 * hand.CLOSED_POSE[bend]  # still nearly straight
+    np.testing.assert_allclose(half[:4], 0.5 * hand.CLOSED_POSE[:4], atol=1e-6)  # fingers linear
+    g = jnp.linspace(0.0, 1.0, 11)
+    assert np.all(np.diff(np.asarray(jax.vmap(hand.hand_targets)(g)), axis=0) >= 0)  # monotone
