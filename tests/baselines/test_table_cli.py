@@ -1,0 +1,78 @@
+"""The table commands: bad input is a one-line error; one tiny end-to-end run (slow)."""
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from experiments import table1, table5
+
+
+def test_unknown_task_is_one_line_error(capsys):
+    with pytest.raises(SystemExit) as e:
+        table1.main(["--tasks", "grasp,fly"])
+    assert e.value.code == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "fly" in err and "open_drawer" in err
+    with pytest.raises(SystemExit):
+        table5.main(["--trials", "0"])
+    assert "--trials" in capsys.readouterr().err
+
+
+def test_paper_numbers_cover_every_task_and_row():
+    for row in table1.PAPER_TABLE_I.values():
+        assert set(row) == set(table1.COLUMN)
+    assert table1.PAPER_TABLE_I["iteration_2"]["grasp"] == 0.90  # Table I, CIA-w/-2Iter
+    assert table5.PAPER_TABLE_V["no_inversion"] == {"grasp": 0.27, "open_drawer": 0.17}
+
+
+@pytest.mark.slow
+def test_table1_quick_end_to_end(tmp_path):
+    cmd = [sys.executable, "-m", "experiments.table1", "--quick", "--tasks", "grasp", "--trials", "1",
+           "--workdir", str(tmp_path)]  # fmt: skip
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=3600)
+    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
+    out = json.loads((tmp_path / "table1_quick.json").read_text())
+    rates = out["success_rate"]["grasp"]
+    assert set(rates) == {
+        "bc",
+        "cql_cls",
+        "cql_casa",
+        "cql_ours",
+        "no_iteration",
+        "iteration_1",
+        "iteration_2",
+    }
+    assert all(v in (0.0, 1.0) for v in rates.values())
+    assert set(out["safety"]["grasp"]) == {"bc", "cql_cls", "cql_casa", "cql_ours", "cia"}
+    assert 0.5 <= out["cls_classifier"]["grasp"]["val_accuracy"] <= 1.0 + 1e-6
+    assert (tmp_path / "table1_quick.md").read_text().count("|") > 20
+    assert (tmp_path / "table1_quick.png").stat().st_size > 1000
+    assert "ETA" in r.stdout
+
+
+def test_safety_summary_counts_rejections_by_first_failed_check(tmp_path):
+    msg = ("trajectory rejected before execution: IK infeasible within joint limits at frame 3: "
+           "residual 5.6 mm, 0.8 deg (bounds 5 mm, 3 deg); joint 4 speed 457 deg/s over the limit")  # fmt: skip
+    speed = "trajectory rejected before execution: joint 6 speed 301 deg/s over the limit 225 deg/s"
+    rows = [
+        {"bc_raw_unsafe": msg, "bc_rejected": None, "bc_plan_shift_m": 0.01},
+        {"bc_raw_unsafe": speed, "bc_rejected": speed, "bc_plan_shift_m": 0.03},
+        {"bc_raw_unsafe": None, "bc_rejected": None, "bc_plan_shift_m": 0.0},
+    ]
+    out = table1.safety_summary(rows, ["bc"])["bc"]
+    assert out["trials"] == 3 and out["raw_unsafe"] == 2 and out["plan_rejected"] == 1
+    assert sorted(out["raw_reasons"].values()) == [1, 1]
+    assert list(out["plan_reasons"]) == ["joint speed deg/s over the limit deg/s"]
+    assert out["max_plan_shift_m"] == 0.03
+    log = tmp_path / "log.jsonl"
+    log.write_text(
+        json.dumps({"id": "a", "rejected": speed})
+        + "\n"
+        + json.dumps({"id": "b", "rejected": None})
+        + "\n"
+    )
+    got = table1.log_safety(log)
+    assert got["executions"] == 2 and got["rejected"] == 1
+    assert got["reasons"] == {"joint speed deg/s over the limit deg/s": 1}
