@@ -177,28 +177,48 @@ def pair_loss(params, data: Priors, idx: jax.Array, key: jax.Array, cfg: TrainCo
     return losses.total_loss(z_i, z_j, z_act, z_obj, t, method.weights, v_i, v_j)
 
 
-def train_step(state: TrainState, data: Priors, key: jax.Array, cfg: TrainConfig):
-    """One optax step on `cfg.pairs` random pairs of `data: [V, T, ...]` -> `(state, metrics)`.
+def sample_pairs(key: jax.Array, n: int, cfg: TrainConfig) -> tuple[jax.Array, jax.Array]:
+    """The `cfg.pairs` pairs of one step among `n` videos: `(idx [pairs, 3], keys [pairs])`.
 
-    Pure; jit it with `cfg` static (as `make_epoch_fn` does inside `lax.scan`).
+    `idx[p] = (i, j, other)` with `j != i` and `other != i`; `keys[p]` drives the frame
+    sampling and augmentation of pair `p` (`pair_loss`).
     """
-    n = data.mask.shape[0]
     k_i, k_j, k_o, k_loss = jax.random.split(key, 4)
     i = jax.random.randint(k_i, (cfg.pairs,), 0, n)
     j = (i + jax.random.randint(k_j, (cfg.pairs,), 1, n)) % n
     o = (i + jax.random.randint(k_o, (cfg.pairs,), 1, n)) % n
-    idx = jnp.stack([i, j, o], axis=1)
-    keys = jax.random.split(k_loss, cfg.pairs)
+    return jnp.stack([i, j, o], axis=1), jax.random.split(k_loss, cfg.pairs)
 
-    def batch_loss(params):
-        loss, parts = jax.vmap(lambda ix, k: pair_loss(params, data, ix, k, cfg))(idx, keys)
-        return jnp.mean(loss), jax.tree.map(jnp.mean, parts)
 
-    (loss, parts), grads = jax.value_and_grad(batch_loss, has_aux=True)(state.params)
+def batch_loss(params, data: Priors, idx: jax.Array, keys: jax.Array, cfg: TrainConfig):
+    """Mean loss and mean metrics of the pairs `idx [B, 3]` (keys `[B]`) -> `(loss, parts)`.
+
+    `B` is any number of pairs (the data-parallel step calls it on each device's share).
+    """
+    loss, parts = jax.vmap(lambda ix, k: pair_loss(params, data, ix, k, cfg))(idx, keys)
+    return jnp.mean(loss), jax.tree.map(jnp.mean, parts)
+
+
+def apply_gradients(state: TrainState, grads: dict, cfg: TrainConfig) -> TrainState:
+    """One AdamW update (`make_optimizer(cfg)`) of `state` with `grads`; `step + 1`."""
     updates, opt_state = make_optimizer(cfg).update(grads, state.opt_state, state.params)
     params = optax.apply_updates(state.params, updates)
+    return state.replace(step=state.step + 1, params=params, opt_state=opt_state)
+
+
+def train_step(state: TrainState, data: Priors, key: jax.Array, cfg: TrainConfig):
+    """One optax step on `cfg.pairs` random pairs of `data: [V, T, ...]` -> `(state, metrics)`.
+
+    Pure; jit it with `cfg` static (as `make_epoch_fn` does inside `lax.scan`). Composed of
+    `sample_pairs`, `batch_loss` and `apply_gradients`, which `cia_jax.parallel.data_parallel`
+    reuses with the pairs sharded over devices.
+    """
+    idx, keys = sample_pairs(key, data.mask.shape[0], cfg)
+    (loss, parts), grads = jax.value_and_grad(batch_loss, has_aux=True)(
+        state.params, data, idx, keys, cfg
+    )
     out = {**parts, "loss": loss, "grad_norm": optax.global_norm(grads)}
-    return state.replace(step=state.step + 1, params=params, opt_state=opt_state), out
+    return apply_gradients(state, grads, cfg), out
 
 
 def make_epoch_fn(cfg: TrainConfig):

@@ -109,13 +109,15 @@ def _contact_norm(norm: Normalizer, x_norm: jax.Array) -> jax.Array:
     return (jax.vmap(contact_point)(tau) - norm.mean[:3]) / norm.std[:3]
 
 
-def _fake(config: TrajGANConfig, g_params: dict, key: jax.Array) -> jax.Array:
+def _fake(config: TrajGANConfig, g_params: dict, key: jax.Array, constrain=None) -> jax.Array:
     v = jax.random.normal(key, (config.batch_size, config.latent_dim))
+    if constrain is not None:  # e.g. a sharding constraint of the batch axis
+        v = constrain(v)
     return gripper_sigmoid(Generator(config).apply(g_params, v))
 
 
 def train_step(
-    config: TrajGANConfig, state: TrainState, batch: jax.Array, key: jax.Array
+    config: TrajGANConfig, state: TrainState, batch: jax.Array, key: jax.Array, constrain=None
 ) -> tuple[TrainState, dict]:
     """One discriminator and one generator update.
 
@@ -124,6 +126,9 @@ def train_step(
       state: current `TrainState`.
       batch: `[batch_size, steps, 7]` real trajectories (metres, radians, [0, 1]).
       key: PRNG key.
+      constrain: optional `fn(x) -> x` applied to the generated latents `[batch_size, 8]`
+        (`cia_jax.parallel.data_parallel` passes a sharding constraint of the batch axis, so
+        the fake batch is split over devices like the real one); `None` leaves them alone.
 
     Returns:
       `(state, metrics)` with the losses `d_loss`, `g_loss`, `dc_loss`, `r1`, `r1_c`, the mean
@@ -136,7 +141,7 @@ def train_step(
     real_c = _contact_norm(state.norm, real)
 
     def d_loss_fn(d_params):
-        fake = jax.lax.stop_gradient(_fake(config, state.g_params, kd))
+        fake = jax.lax.stop_gradient(_fake(config, state.g_params, kd, constrain))
         fake_c = _contact_norm(state.norm, fake)
         d_real_fn = lambda x: disc.apply(d_params["d"], x)
         dc_real_fn = lambda p: cdisc.apply(d_params["dc"], p)
@@ -161,7 +166,7 @@ def train_step(
     d_params = optax.apply_updates(state.d_params, d_updates)
 
     def g_loss_fn(g_params):
-        fake = _fake(config, g_params, kg)
+        fake = _fake(config, g_params, kg, constrain)
         adv = jnp.mean(jax.nn.softplus(-disc.apply(d_params["d"], fake)))
         fake_c = _contact_norm(state.norm, fake)
         adv_c = jnp.mean(jax.nn.softplus(-cdisc.apply(d_params["dc"], fake_c)))
