@@ -61,6 +61,43 @@ def cpu_peaks() -> dict:
     }
 
 
+# glibc `mallopt` parameters (malloc.h): M_TRIM_THRESHOLD, M_MMAP_THRESHOLD.
+_M_TRIM_THRESHOLD, _M_MMAP_THRESHOLD = -1, -3
+_ALLOCATOR: dict = {"tuned": False}
+
+
+def tune_allocator(mmap_threshold: int = 1 << 30, trim_threshold: int = (1 << 31) - 1) -> dict:
+    """Keeps large freed blocks in the process heap (glibc), for every framework in the process.
+
+    XLA's CPU runtime allocates the temporaries of each call afresh (tens of MiB for the loss
+    at B = 64); glibc serves blocks above its mmap threshold (at most 32 MiB) with `mmap` and
+    unmaps them on free, so every call faults its temporaries back in page by page. Raising
+    the mmap and trim thresholds makes glibc reuse the memory: on the 2-core CI machine the
+    B = 64 `total_loss` step goes from ~40 ms to ~25 ms, and PyTorch's from ~43 to ~30 ms
+    (`benchmarks/README.md`). The same as `MALLOC_MMAP_THRESHOLD_` / `MALLOC_TRIM_THRESHOLD_`
+    in the environment, but settable after start-up. Applied once per process; on another
+    C library it does nothing and says so in the returned record (stored in the JSON).
+    """
+    if _ALLOCATOR["tuned"]:
+        return dict(_ALLOCATOR)
+    import ctypes
+    import ctypes.util
+
+    rec = {"tuned": False, "mmap_threshold": mmap_threshold, "trim_threshold": trim_threshold}
+    name = ctypes.util.find_library("c")
+    try:
+        libc = ctypes.CDLL(name or "libc.so.6")
+        ok = libc.mallopt(_M_MMAP_THRESHOLD, mmap_threshold) == 1
+        ok = ok and libc.mallopt(_M_TRIM_THRESHOLD, trim_threshold) == 1
+        rec["tuned"] = bool(ok)
+        rec["note"] = "glibc mallopt" if ok else "mallopt refused the values"
+    except (OSError, AttributeError) as e:  # not glibc (musl, macOS): leave the allocator be
+        rec["note"] = f"allocator not tuned: {e}"
+    _ALLOCATOR.clear()
+    _ALLOCATOR.update(rec)
+    return dict(rec)
+
+
 def device_info() -> dict:
     """Device and software versions for the JSON results."""
     dev = jax.devices()[0]
@@ -74,6 +111,7 @@ def device_info() -> dict:
         "jax": jax.__version__,
         "numpy": np.__version__,
         "time_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
+        "allocator": dict(_ALLOCATOR),
     }
     with contextlib.suppress(OSError), open("/proc/cpuinfo") as f:
         for line in f:

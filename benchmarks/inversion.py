@@ -80,6 +80,7 @@ def main(argv=None) -> dict:
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--out", default=None)
     args = ap.parse_args(argv)
+    common.tune_allocator()  # see common.tune_allocator
     gpu = jax.default_backend() == "gpu"
     info = common.device_info()
     config = TrajGANConfig.quick() if args.quick else TrajGANConfig()

@@ -263,7 +263,14 @@ def main(argv=None) -> dict:
     ap.add_argument("--budget-s", type=float, default=1e9, help="stop torch.compile after this")
     ap.add_argument("--rounds", type=int, default=7)
     ap.add_argument("--short", action="store_true", help="acceptance row + a cross-section")
+    ap.add_argument(
+        "--no-tune-allocator",
+        action="store_true",
+        help="leave glibc's malloc thresholds as they are (see common.tune_allocator)",
+    )
     args = ap.parse_args(argv)
+    if not args.no_tune_allocator:
+        common.tune_allocator()
     gpu = jax.default_backend() == "gpu"
     info = common.device_info()
     torch_ok = common.have_torch() and not args.no_torch
@@ -285,7 +292,7 @@ def main(argv=None) -> dict:
         )
     peaks = common.gpu_peaks(info["device_kind"]) if gpu else common.cpu_peaks()
     rows, errors, t_start = [], [], time.perf_counter()
-    target_s = 0.02 if gpu else 0.05
+    target_s = 0.02 if gpu else 0.3  # CPU: several calls a sample, not one
     configs = list(grid(args.quick, gpu, args.short))
     if gpu:  # TF32 rows: JAX DEFAULT precision vs torch allow_tf32, full loss, M = 64
         configs += [

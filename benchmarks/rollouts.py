@@ -29,6 +29,7 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 
+from benchmarks import common
 from cia_jax.sim import reference, rollout, scenes
 
 TASK = "grasp"
@@ -117,6 +118,7 @@ def main(argv=None) -> dict:
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--out", type=str, default=None)
     args = ap.parse_args(argv)
+    common.tune_allocator()  # see common.tune_allocator
     cache = os.environ.get("CIA_JAX_CACHE", str(Path.home() / ".cache" / "cia_jax_xla"))
     jax.config.update("jax_compilation_cache_dir", cache)
     if args.gpu:

@@ -140,6 +140,7 @@ def main(argv=None) -> dict:
     ap.add_argument("--skip", choices=["tscem", "align"], nargs="*", default=[])
     ap.add_argument("--out", default=None)
     args = ap.parse_args(argv)
+    common.tune_allocator()  # see common.tune_allocator
     n_all = jax.local_device_count()
     devices = sorted(set(args.devices or [1, n_all]))
     if not all(1 <= n <= n_all for n in devices):

@@ -106,6 +106,7 @@ def main(argv=None) -> dict:
     ap.add_argument("--rollout-batches", type=int, nargs="*", default=[],
                     help="also time bare MJX rollouts at these batches (benchmarks.rollouts.bench_mjx)")  # fmt: skip
     args = ap.parse_args(argv)
+    common.tune_allocator()  # see common.tune_allocator
     gpu = jax.default_backend() == "gpu"
     info = common.device_info()
     if args.quick:
