@@ -15,6 +15,8 @@ class RunConfig:
     seed: int = 0
     n_videos: int = 96  # synthetic human demonstrations generated when --data is not given
     # Contrast (IAAformer)
+    # 600 steps: the reward ranks executions by success (within-trial ROC AUC 0.77 default
+    # model, 0.93 quick model; 60 steps: 0.30, i.e. worse than chance; see README, "Adapt").
     align_steps: int = 600
     align_batch: int = 8
     # Imitate (TrajGAN)
@@ -23,7 +25,8 @@ class RunConfig:
     directions: int = 6  # K semantic directions
     substeps: int = 20  # physics steps (4 ms) per trajectory step: 64 steps = 5.1 s
     # Adapt
-    cem_population: int = 64  # candidates rolled out in MJX per iteration (CPU-sized; 1024 on a GPU)
+    # candidates rolled out per iteration (CPU-sized; 1024 on a GPU)
+    cem_population: int = 64
     cem_executions: int = 20  # elite candidates sent to the robot per iteration (paper: 20)
     cem_elites: int = 5
     cem_iterations: int = 2
@@ -38,7 +41,7 @@ def get_config(task: str, quick: bool = False) -> RunConfig:
     cfg = RunConfig(task=task)
     if quick:
         cfg = dataclasses.replace(
-            cfg, n_videos=32, align_steps=60, gan_steps=1200, cem_population=32, cem_executions=6,
+            cfg, n_videos=32, align_steps=300, gan_steps=1200, cem_population=32, cem_executions=6,
             cem_elites=3, trials=4, reward_demos=4, quick=True,
         )  # fmt: skip
     return cfg

@@ -50,7 +50,11 @@ def _same_config(path: Path, current: dict, what: str) -> None:
         return
     stored = json.loads(path.read_text())
     if json.loads(json.dumps(current)) != stored:
-        diff = sorted(k for k in set(stored) | set(current) if stored.get(k) != json.loads(json.dumps(current)).get(k))
+        diff = sorted(
+            k
+            for k in set(stored) | set(current)
+            if stored.get(k) != json.loads(json.dumps(current)).get(k)
+        )
         raise WorkdirMismatch(
             f"{path}: the {what} checkpoint in this workdir was trained with another config "
             f"(differs in {', '.join(diff[:5])}); use a fresh --workdir or delete {path.parent}"
@@ -73,15 +77,23 @@ def learn_stage(cfg, priors: list, workdir: Path):
     t0 = time.time()
     acfg = align_train.get_config(quick=cfg.quick, task=cfg.task, seed=cfg.seed)
     acfg = dataclasses.replace(acfg, epochs=max(1, cfg.align_steps // acfg.steps_per_epoch))
-    _say(f"[learn] IAAformer: {acfg.epochs} epochs x {acfg.steps_per_epoch} steps on {len(priors)} videos")
+    _say(
+        f"[learn] IAAformer: {acfg.epochs} epochs x {acfg.steps_per_epoch} steps on {len(priors)} videos"
+    )
     _same_config(workdir / "iaa" / "config.json", acfg.to_dict(), "IAAformer")
     state = align_train.train(acfg, workdir / "iaa", priors)
     mcfg = peers.get_method(acfg.method).model_config(acfg.model)
     t1 = time.time()
-    gcfg = TrajGANConfig.quick(num_steps=cfg.gan_steps) if cfg.quick else TrajGANConfig(num_steps=cfg.gan_steps)
+    gcfg = (
+        TrajGANConfig.quick(num_steps=cfg.gan_steps)
+        if cfg.quick
+        else TrajGANConfig(num_steps=cfg.gan_steps)
+    )
     gcfg = dataclasses.replace(gcfg, steps=cfg.traj_steps)
     data = trajectories_from_priors(priors, cfg.traj_steps)
-    _say(f"[learn] TrajGAN: {gcfg.num_steps} steps on {data.shape[0]} trajectories of {cfg.traj_steps} steps")
+    _say(
+        f"[learn] TrajGAN: {gcfg.num_steps} steps on {data.shape[0]} trajectories of {cfg.traj_steps} steps"
+    )
     _same_config(workdir / "trajgan" / "config.json", gan_config_dict(gcfg), "TrajGAN")
     gan = train_gan(gcfg, data, jax.random.PRNGKey(cfg.seed + 1), workdir=workdir / "trajgan")
     dirs = tdir.semantic_directions(tdir.fc_matrix(gan), cfg.directions)
@@ -101,7 +113,9 @@ def make_adapter(args, cfg, steps_dt: float):
         return SimRobot(cfg.task, substeps=cfg.substeps, seed=cfg.seed)
     from cia_jax.hardware.realman import RealmanRM65
 
-    return RealmanRM65(ip=args.robot_ip, port=args.robot_port, dry_run=args.hardware == "dry-run", traj_dt=steps_dt)
+    return RealmanRM65(
+        ip=args.robot_ip, port=args.robot_port, dry_run=args.hardware == "dry-run", traj_dt=steps_dt
+    )
 
 
 def adapt_stage(cfg, learned, workdir: Path, args, on_trial=None) -> dict:
@@ -112,11 +126,15 @@ def adapt_stage(cfg, learned, workdir: Path, args, on_trial=None) -> dict:
     from cia_jax.priors.synthetic import contact_tcp
     from cia_jax.sim import model as sim_model
     from cia_jax.sim import scenes
-    from cia_jax.sim.rollout import make_batched_rollout
+    from cia_jax.sim.rollout import default_rollouts, make_batched_simulator
 
     acfg = AdaptConfig(population=cfg.cem_population, executions=cfg.cem_executions, elites=cfg.cem_elites,
                        iterations=cfg.cem_iterations, directions=cfg.directions, n_demos=cfg.reward_demos)  # fmt: skip
-    batched = make_batched_rollout(cfg.task, cfg.traj_steps, cfg.substeps)
+    rollouts = getattr(args, "rollouts", "auto")
+    kind = default_rollouts() if rollouts == "auto" else rollouts
+    _say(f"[adapt] candidates are rolled out in {'MJX (batched)' if kind == 'mjx' else 'MuJoCo C'}"
+         f" on {jax.default_backend()}")  # fmt: skip
+    batched = make_batched_simulator(cfg.task, cfg.traj_steps, cfg.substeps, kind)
 
     def simulate(layouts, trajs):
         res = batched(layouts, trajs)
@@ -143,11 +161,19 @@ def adapt_stage(cfg, learned, workdir: Path, args, on_trial=None) -> dict:
             _say(f"[adapt] trial {done}/{cfg.trials}: " + ", ".join(f"{k} {v:.2f}" for k, v in rates.items())
                  + f" (ETA {eta:.0f} s)")  # fmt: skip
             if on_trial is not None and done < cfg.trials:
-                on_trial({"rows": rows, "row_names": runner.row_names(), "adapt_s": time.time() - t0})
-    return {"rows": rows, "row_names": runner.row_names(), "adapt_s": time.time() - t0}
+                on_trial({"rows": rows, "row_names": runner.row_names(), "adapt_s": time.time() - t0,
+                          "rollouts": kind})  # fmt: skip
+    return {
+        "rows": rows,
+        "row_names": runner.row_names(),
+        "adapt_s": time.time() - t0,
+        "rollouts": kind,
+    }
 
 
-def write_results(cfg, workdir: Path, adapt: dict, times: dict, hardware: str, complete: bool = True) -> dict:
+def write_results(
+    cfg, workdir: Path, adapt: dict, times: dict, hardware: str, complete: bool = True
+) -> dict:
     """`results.json`, `results.md` and `results.png` in the workdir (atomically replaced;
     `complete` is False while trials are still running)."""
     rows, names = adapt["rows"], adapt["row_names"]
@@ -157,6 +183,7 @@ def write_results(cfg, workdir: Path, adapt: dict, times: dict, hardware: str, c
         "trials": len(rows),
         "complete": complete,
         "hardware": hardware,
+        "rollouts": adapt.get("rollouts"),
         "success_rate": rates,
         "wall_time_s": {k: round(v, 1) for k, v in times.items()},
         "inversion_rejected": int(sum(bool(r.get("rejected")) for r in rows)),
@@ -166,11 +193,17 @@ def write_results(cfg, workdir: Path, adapt: dict, times: dict, hardware: str, c
     tmp = workdir / "results.json.tmp"
     tmp.write_text(json.dumps(out, indent=1))
     os.replace(tmp, workdir / "results.json")
-    labels = {"no_iteration": "CIA-w/o-Iter", "iteration_1": "CIA-w/-1Iter", "iteration_2": "CIA-w/-2Iter"}
+    labels = {
+        "no_iteration": "CIA-w/o-Iter",
+        "iteration_1": "CIA-w/-1Iter",
+        "iteration_2": "CIA-w/-2Iter",
+    }
     md = [f"| Method | {cfg.task} |", "| --- | --- |"]
     md += [f"| {labels.get(k, k)} | {v:.2f} |" for k, v in rates.items()]
     md += [f"| Trials | {len(rows)} |", ""]
-    md += ["| stage | wall time (s) |", "| --- | --- |"] + [f"| {k} | {v:.1f} |" for k, v in times.items()]
+    md += ["| stage | wall time (s) |", "| --- | --- |"] + [
+        f"| {k} | {v:.1f} |" for k, v in times.items()
+    ]
     (workdir / "results.md").write_text("\n".join(md) + "\n")
     import matplotlib
 
@@ -178,7 +211,11 @@ def write_results(cfg, workdir: Path, adapt: dict, times: dict, hardware: str, c
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(5, 3.2))
-    ax.bar([labels.get(k, k) for k in rates], list(rates.values()), color=["#999", "#69c", "#36a"][: len(rates)])
+    ax.bar(
+        [labels.get(k, k) for k in rates],
+        list(rates.values()),
+        color=["#999", "#69c", "#36a"][: len(rates)],
+    )
     ax.set(ylim=(0, 1), ylabel="success rate", title=f"{cfg.task}: {len(rows)} trials ({hardware})")
     for i, v in enumerate(rates.values()):
         ax.text(i, v + 0.02, f"{v:.2f}", ha="center")
@@ -198,8 +235,11 @@ def run(cfg, priors: list, workdir: Path, stages: set, args, t_start: float) -> 
     learned, t = learn_stage(cfg, priors, workdir)
     times.update(t)
     if "adapt" in stages:
+
         def partial(a):
-            write_results(cfg, workdir, a, {**times, "adapt_s": a["adapt_s"]}, args.hardware, complete=False)
+            write_results(
+                cfg, workdir, a, {**times, "adapt_s": a["adapt_s"]}, args.hardware, complete=False
+            )
 
         adapt = adapt_stage(cfg, learned, workdir, args, on_trial=partial)
         times["adapt_s"] = adapt["adapt_s"]

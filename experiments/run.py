@@ -49,9 +49,14 @@ def _parser() -> argparse.ArgumentParser:
         help="Realman controller address (--hardware realman/dry-run)",
     )
     ap.add_argument("--robot-port", type=int, default=8080, help="Realman controller port")
-    ap.add_argument("--trials", type=int, default=None, help="evaluation trials (default: the config's, 30)")
+    ap.add_argument(
+        "--trials", type=int, default=None, help="evaluation trials (default: the config's, 30)"
+    )
     ap.add_argument("--population", type=int, default=None,
                     help="TS-CEM candidates rolled out in MJX per iteration (default 64; use 1024 on a GPU)")  # fmt: skip
+    ap.add_argument("--rollouts", choices=("auto", "mjx", "c"), default="auto",
+                    help="where TS-CEM rolls its candidates out: batched MJX, or MuJoCo C one by one "
+                         "(auto: MJX on a GPU, MuJoCo C on a CPU, where it is ~20x faster)")  # fmt: skip
     ap.add_argument(
         "--stages",
         default="all",

@@ -303,3 +303,46 @@ def rollout_c(
             on_period(t, d)
     stacked = jax.tree_util.tree_map(lambda *x: jnp.stack(x), *rows)
     return res(stacked, jnp.stack(cmds), layout)
+
+
+def make_batched_rollout_c(task: str, steps: int, substeps: int):
+    """`fn(layouts [B], trajs [B, steps, 7]) -> RolloutResult [B]` on MuJoCo C, one by one.
+
+    The drop-in for `make_batched_rollout` on a machine without an accelerator: the same
+    controller and observer (`rollout_c`), float64 physics, and on this project's 2-core CPU
+    about 20x the throughput of MJX on the CPU (`benchmarks/README.md`, "Rollouts"); the
+    MJX-vs-C agreement is tested per scene in `tests/sim/test_rollout.py`. Its results are
+    stacked exactly as the MJX batch's are.
+    """
+    scenes.check_task(task)
+
+    def batched(layouts, trajs):
+        trajs = np.asarray(trajs, np.float32)
+        if trajs.ndim != 3 or trajs.shape[1:] != (steps, 7):
+            raise ValueError(
+                f"make_batched_rollout_c({task!r}, {steps}, {substeps}): trajs must be "
+                f"[B, {steps}, 7], got {list(trajs.shape)}"
+            )
+        out = []
+        for b in range(trajs.shape[0]):
+            lay = jax.tree_util.tree_map(lambda x, b=b: x[b], layouts)
+            out.append(rollout_c(task, lay, trajs[b], substeps))
+        return jax.tree_util.tree_map(lambda *x: jnp.stack(x), *out)
+
+    return batched
+
+
+def default_rollouts() -> str:
+    """`"mjx"` when JAX's default backend is an accelerator, else `"c"` (MuJoCo C)."""
+    return "mjx" if jax.default_backend() in ("gpu", "tpu", "cuda", "rocm") else "c"
+
+
+def make_batched_simulator(task: str, steps: int, substeps: int, rollouts: str = "auto"):
+    """The host's batched rollout: `"mjx"` (`make_batched_rollout`), `"c"`
+    (`make_batched_rollout_c`) or `"auto"` (`default_rollouts()`)."""
+    kind = default_rollouts() if rollouts == "auto" else rollouts
+    if kind == "mjx":
+        return make_batched_rollout(task, steps, substeps)
+    if kind == "c":
+        return make_batched_rollout_c(task, steps, substeps)
+    raise ValueError(f"rollouts must be 'auto', 'mjx' or 'c', got {rollouts!r}")

@@ -174,3 +174,28 @@ def test_contact_target_is_a_point_the_reference_closes_on():
         dmin = np.linalg.norm(np.asarray(traj[:, :3]) - tgt, axis=1).min()
         assert dmin < 0.25, (task, dmin)
     assert jnp.asarray(tgt).shape == (3,)
+
+
+def test_batched_mujoco_c_simulator_stacks_rollout_c():
+    """The CPU host's batched simulator (`make_batched_rollout_c`) is `rollout_c` per item,
+    stacked as the MJX batch is; `auto` picks it on a machine without an accelerator."""
+    task = "grasp"
+    lay, traj = _layout_and_traj(task, 0, REF_STEPS)
+    trajs = jnp.stack([traj, reference.shifted(traj, SHIFTS[task])])
+    lays = jax.tree_util.tree_map(lambda x: jnp.stack([x, x]), lay)
+    sim = rollout.make_batched_rollout_c(task, REF_STEPS, SUBSTEPS)
+    res = sim(lays, trajs)
+    assert res.success.tolist() == [True, False]
+    assert res.priors.wrist_pos.shape == (2, REF_STEPS, 3)
+    one = rollout.rollout_c(task, lay, trajs[1], SUBSTEPS)
+    np.testing.assert_array_equal(
+        np.asarray(res.priors.wrist_pos[1]), np.asarray(one.priors.wrist_pos)
+    )
+    np.testing.assert_array_equal(np.asarray(res.progress[1]), np.asarray(one.progress))
+    with pytest.raises(ValueError, match=r"trajs must be \[B, 100, 7\]"):
+        sim(lays, trajs[:, :50])
+    assert rollout.default_rollouts() == ("mjx" if jax.default_backend() == "gpu" else "c")
+    auto = rollout.make_batched_simulator(task, REF_STEPS, SUBSTEPS, "auto")
+    assert auto.__qualname__.startswith("make_batched_rollout_c") or jax.default_backend() == "gpu"
+    with pytest.raises(ValueError, match="rollouts must be"):
+        rollout.make_batched_simulator(task, REF_STEPS, SUBSTEPS, "warp")
