@@ -40,20 +40,25 @@ LOSSES = ("tcc", "hic", "monotonic", "total")
 N_ARGS = {"tcc": 2, "hic": 4, "monotonic": 2, "total": 4}
 
 
-def _pair_fn(name: str):
-    """One-pair JAX loss `(z_i, z_j[, z_a, z_o]) -> scalar`."""
+def _pair_fn(name: str, impl: str = "auto"):
+    """One-pair JAX loss `(z_i, z_j[, z_a, z_o]) -> scalar` (`impl`: `total_loss`'s)."""
     if name == "tcc":
         return lambda zi, zj: L.tcc_loss(zi, zj, T)
     if name == "hic":
         return lambda zi, zj, za, zo: L.hic_loss(zi, zj, za, zo, T)
     if name == "monotonic":
         return lambda zi, zj: L.monotonic_loss(zi, zj, T)
-    return lambda zi, zj, za, zo: L.total_loss(zi, zj, za, zo, T)[0]
+    return lambda zi, zj, za, zo: L.total_loss(zi, zj, za, zo, T, impl=impl)[0]
 
 
-def jax_fn(name: str, mode: str):
+def other_impl() -> str:
+    """The `total_loss` gradient implementation that `impl="auto"` does not pick here."""
+    return "fused" if jax.default_backend() == "cpu" else "autodiff"
+
+
+def jax_fn(name: str, mode: str, impl: str = "auto"):
     """Jitted batched JAX function of `[B, M, D]` inputs (`fwd`: `[B]`; else `(sum, grads)`)."""
-    batched = jax.vmap(_pair_fn(name))
+    batched = jax.vmap(_pair_fn(name, impl))
     if mode == "fwd":
         return jax.jit(batched)
     n = N_ARGS[name]
@@ -170,11 +175,18 @@ def bench_one(name, mode, b, m, dtype, *, device, torch_ok, compile_it, numpy_it
     jout = common.block(f(*zs))
     compile_s = time.perf_counter() - t0
     impls = {"jax": (lambda: f(*zs), common.block)}
+    if name == "total" and mode != "fwd":  # the other gradient implementation, same run
+        alt = other_impl()
+        g = jax_fn(name, mode, alt)
+        common.block(g(*zs))
+        impls[f"jax_{alt}"] = (lambda: g(*zs), common.block)
     row = {"loss": name, "mode": mode, "B": b, "M": m, "N": m, "D": D, "dtype": dtype,
            "precision": precision, "jax_first_call_s": compile_s}  # fmt: skip
     if torch_ok:
         timpls, touts = _torch_impls(name, mode, xs, device, dtype, compile_it)
         row["max_abs_diff_vs_torch"] = _check(name, mode, dtype, jout, touts["torch_eager"][0])
+        for label in [k for k in impls if k.startswith("jax_")]:
+            _check(name, mode, dtype, impls[label][0](), touts["torch_eager"][0])
         if "torch_compile" in touts:
             _check(name, mode, dtype, jout, touts["torch_compile"][0])
             row["torch_compile_first_calls_s"] = touts["torch_compile"][1]
@@ -306,7 +318,9 @@ def main(argv=None) -> dict:
         "peaks": peaks,
         "quick": args.quick,
         "torch": torch_ok,
-        "notes": "speedup_vs[X] = median time of X / median time of JAX (> 1: JAX faster). "
+        "notes": "speedup_vs[X] = median time of X / median time of JAX (> 1: JAX faster); "
+        "'jax' is total_loss with impl='auto' (autodiff on a CPU, fused elsewhere), "
+        "'jax_fused' / 'jax_autodiff' the other gradient implementation in the same run. "
         "fp32 rows on GPU use true fp32 matmuls in both frameworks (JAX precision HIGHEST, "
         "torch allow_tf32 False); 'tf32' rows use JAX DEFAULT precision and torch "
         "allow_tf32 True and their roofline uses the TF32 peak. torch.compile runs on a "

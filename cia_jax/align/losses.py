@@ -232,28 +232,151 @@ def total_loss(
     weights: tuple[float, float, float] = (0.3, 0.6, 0.01),
     mask_i: jax.Array | None = None,
     mask_j: jax.Array | None = None,
+    impl: str = "auto",
 ) -> tuple[jax.Array, dict[str, jax.Array]]:
     """Eq. total-loss: `g_tcc L_tcc + g_hic L_hic + g_mon L_mon`, sharing one similarity pass.
 
     The embeddings are normalised once and all similarity blocks come from a single matrix
     product (`pair_sims`); `alpha` is computed once and gives both the soft nearest neighbours
     of TCC (`alpha @ z_j`) and the matching index of the monotonic loss (a fused reduction), so
-    the whole loss takes three matrix products.
+    the forward pass takes three matrix products.
 
     Args:
-      z_i, z_j, z_action_aug, z_object_aug, temperature, mask_i, mask_j: as in `hic_loss`.
+      z_i, z_j, z_action_aug, z_object_aug, temperature, mask_i, mask_j: as in `hic_loss`
+        (`z_action_aug` and `z_object_aug` are `[M, D]`, masked by `mask_i`).
       weights: `(gamma_tcc, gamma_hic, gamma_mon)`; the paper's 0.3 / 0.6 / 0.01.
+      impl: how the gradient is computed; the values are the same. `"autodiff"`: JAX's
+        reverse mode through the forward pass (also supports forward mode: `jvp`, `jacfwd`,
+        Hessians). `"fused"`: a hand-derived backward (`jax.custom_vjp`) that reuses the
+        forward's softmaxes and folds the backward into five products, two of them wide
+        (`[M, K + M] x [K + M, D]` for `d z_i`; the symmetric `s_ii` block needs one product,
+        not two); reverse mode only. `"auto"`: `"autodiff"` on the CPU (where it measured
+        faster: `benchmarks/README.md`), `"fused"` on accelerators.
 
     Returns:
       `(loss, {"tcc": ..., "hic": ..., "mon": ..., "total": ...})`, all scalars.
     """
     mask_i, mask_j = _masks(z_i, z_j, mask_i, mask_j)
-    ps = pair_sims(z_i, z_j, temperature, mask_j, z_action_aug, z_object_aug)
-    parts = {
-        "tcc": tcc_from_sims(ps, temperature, mask_i),
-        "hic": hic_from_sims(ps, temperature, mask_i, mask_j, mask_i, mask_i),
-        "mon": monotonic_from_sims(ps, mask_i),
-    }
+    if impl == "auto":
+        impl = "autodiff" if jax.default_backend() == "cpu" else "fused"
+    if impl == "fused":
+        if z_action_aug.shape[0] != z_i.shape[0] or z_object_aug.shape[0] != z_i.shape[0]:
+            raise ValueError(
+                "total_loss: z_action_aug and z_object_aug must have z_i's length "
+                f"{z_i.shape[0]}, got {z_action_aug.shape[0]} and {z_object_aug.shape[0]}"
+            )
+        t = jnp.asarray(temperature, z_i.dtype)
+        tcc, hic, mon = _fused_parts(z_i, z_j, z_action_aug, z_object_aug, mask_i, mask_j, t)
+        parts = {"tcc": tcc, "hic": hic, "mon": mon}
+    elif impl == "autodiff":
+        ps = pair_sims(z_i, z_j, temperature, mask_j, z_action_aug, z_object_aug)
+        parts = {
+            "tcc": tcc_from_sims(ps, temperature, mask_i),
+            "hic": hic_from_sims(ps, temperature, mask_i, mask_j, mask_i, mask_i),
+            "mon": monotonic_from_sims(ps, mask_i),
+        }
+    else:
+        raise ValueError(f"total_loss: impl must be 'auto', 'autodiff' or 'fused', got {impl!r}")
     g_tcc, g_hic, g_mon = weights
     loss = g_tcc * parts["tcc"] + g_hic * parts["hic"] + g_mon * parts["mon"]
     return loss, {**parts, "total": loss}
+
+
+# --- the fused kernel: forward with saved softmaxes, hand-derived backward -------------------
+
+
+def _lse(x: jax.Array) -> jax.Array:
+    """Row log-sum-exp (max-shifted) of `[..., K]` -> `[...]`."""
+    mx = jnp.max(x, axis=-1, keepdims=True)
+    return (mx + jnp.log(jnp.sum(jnp.exp(x - mx), axis=-1, keepdims=True)))[..., 0]
+
+
+def _fused_fwd(z_i, z_j, z_a, z_o, mask_i, mask_j, t):
+    """The three losses of one pair and the residuals of `_fused_bwd` (same formulas as
+    `pair_sims` and the `*_from_sims` functions)."""
+    m, n = z_i.shape[0], z_j.shape[0]
+    zall = jnp.concatenate([z_i, z_j, z_a, z_o], axis=0)  # keys: i, j, action-aug, object-aug
+    r = jax.lax.rsqrt(jnp.sum(zall * zall, axis=-1, keepdims=True) + EPS)
+    keys = zall * r
+    ni = keys[:m]
+    s = ni @ keys.T  # [M, K]
+    l_ij = jnp.where(mask_j[None, :], s[:, m : m + n] / t, _NEG)
+    alpha = jnp.exp(l_ij - _lse(l_ij)[:, None])
+    u = alpha @ z_j  # soft nearest neighbours (Eq. 3.6), unnormalised
+    ru = jax.lax.rsqrt(jnp.sum(u * u, axis=-1, keepdims=True) + EPS)
+    zh = u * ru
+    rr = zh @ ni.T  # [M, M]
+    tl = jnp.where(mask_i[None, :], rr / t, _NEG)
+    lse_t = _lse(tl)
+    fi = mask_i.astype(z_i.dtype)
+    c = 1.0 / jnp.maximum(jnp.sum(fi), 1.0)
+    tcc = jnp.sum((lse_t - jnp.diagonal(tl)) * fi) * c
+    n_star = jnp.argmax(l_ij, axis=-1)
+    pos = jnp.take_along_axis(l_ij, n_star[:, None], axis=-1)[:, 0]
+    keep = jnp.concatenate(
+        [~jnp.eye(m, dtype=bool) & mask_i[None, :],
+         (jnp.arange(n)[None, :] != n_star[:, None]) & mask_j[None, :],
+         jnp.broadcast_to(jnp.concatenate([mask_i, mask_i])[None, :], (m, 2 * m))], axis=-1,
+    )  # fmt: skip
+    q = jnp.where(keep, s / t, _NEG)
+    lse_q = _lse(q)
+    hic = jnp.sum((lse_q - pos) * fi) * c
+    k = jnp.cumsum(mask_j.astype(z_j.dtype))
+    mi = jnp.sum(alpha * k[None, :], axis=-1)
+    first = jnp.argmax(mask_i)
+    last = jnp.max(jnp.where(mask_i, jnp.arange(m), 0))
+    den = jnp.maximum(jnp.sum(fi) - 1.0, 1.0)
+    x = (mi[first] - mi[last]) / den
+    res = (z_j, r, keys, s, alpha, ru, zh, rr, tl, lse_t, q, keep, lse_q, n_star, k, first, last,
+           den, x, c, fi, mask_i, mask_j, t)  # fmt: skip
+    return (tcc, hic, jax.nn.relu(x)), res
+
+
+@jax.custom_vjp
+def _fused_parts(z_i, z_j, z_a, z_o, mask_i, mask_j, t):
+    """`(tcc, hic, mon)` of one pair, with the hand-derived backward `_fused_bwd`."""
+    return _fused_fwd(z_i, z_j, z_a, z_o, mask_i, mask_j, t)[0]
+
+
+def _fused_bwd(res, g):
+    (z_j, r, keys, s, alpha, ru, zh, rr, tl, lse_t, q, keep, lse_q, n_star, k, first, last,
+     den, x, c, fi, mask_i, mask_j, t) = res  # fmt: skip
+    g_tcc, g_hic, g_mon = g
+    m, n = zh.shape[0], z_j.shape[0]
+    ni = keys[:m]
+    # TCC: d ce[m] / d tl[m, :] = softmax(tl[m]) - e_m; masked columns carry nothing.
+    dce = (g_tcc * c) * fi
+    d_tl = dce[:, None] * (jnp.exp(tl - lse_t[:, None]) - jnp.eye(m, dtype=tl.dtype))
+    g_r = jnp.where(mask_i[None, :], d_tl, 0.0) / t  # cotangent of rr = zh @ ni^T
+    d_zh = g_r @ ni
+    d_u = ru * (d_zh - zh * jnp.sum(zh * d_zh, axis=-1, keepdims=True))  # through normalize
+    d_alpha = d_u @ z_j.T
+    d_zj_direct = alpha.T @ d_u
+    # Monotonic: relu((MI[first] - MI[last]) / den), MI = alpha @ k.
+    dx = g_mon * (x > 0).astype(x.dtype) / den
+    d_mi = jnp.zeros((m,), x.dtype).at[first].add(dx).at[last].add(-dx)
+    d_alpha = d_alpha + d_mi[:, None] * k[None, :]
+    # Softmax alpha over the real frames of j.
+    d_lij = alpha * (d_alpha - jnp.sum(alpha * d_alpha, axis=-1, keepdims=True))
+    d_lij = jnp.where(mask_j[None, :], d_lij, 0.0)
+    # HIC: logsumexp over the kept negatives minus the positive logit at n*.
+    dl = (g_hic * c) * fi
+    d_q = dl[:, None] * jnp.where(keep, jnp.exp(q - lse_q[:, None]), 0.0)
+    is_pos = (jnp.arange(n)[None, :] == n_star[:, None]) & mask_j[None, :]
+    d_lij = d_lij - jnp.where(is_pos, dl[:, None], 0.0)
+    d_s = d_q.at[:, m : m + n].add(d_lij) / t  # cotangent of s
+    d_t = -(jnp.sum(d_s * s) + jnp.sum(g_r * rr)) / t  # every logit is (product) / t
+    # s = ni @ keys^T with ni = keys[:m] (the s_ii block is symmetric), rr = zh @ ni^T:
+    # d ni = [d_s_ii + d_s_ii^T, d_s_rest, g_r^T] @ [keys; zh]; d keys_rest = d_s_rest^T @ ni.
+    d_ii = d_s[:, :m]
+    d_ni = jnp.concatenate([d_ii + d_ii.T, d_s[:, m:], g_r.T], axis=1) @ jnp.concatenate(
+        [keys, zh], axis=0
+    )
+    d_keys = jnp.concatenate([d_ni, d_s[:, m:].T @ ni], axis=0)
+    d_zall = r * (d_keys - keys * jnp.sum(keys * d_keys, axis=-1, keepdims=True))
+    d_zi, d_zj = d_zall[:m], d_zall[m : m + n] + d_zj_direct
+    d_za, d_zo = d_zall[m + n : 2 * m + n], d_zall[2 * m + n :]
+    return d_zi, d_zj, d_za, d_zo, None, None, d_t.astype(t.dtype)
+
+
+_fused_parts.defvjp(_fused_fwd, _fused_bwd)

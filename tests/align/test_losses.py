@@ -216,3 +216,58 @@ def test_total_shares_one_similarity_product():
     z = [jnp.asarray(rng.normal(size=(k, 8)), jnp.float32) for k in (6, 5, 6, 6)]
     hlo = jax.jit(lambda *a: losses.total_loss(*a)[0]).lower(*z).as_text()
     assert hlo.count("stablehlo.dot_general") == 3
+
+
+def _ref_total(zi, zj, za, zo, t, w=(0.3, 0.6, 0.01)):
+    return w[0] * ref_tcc(zi, zj, t) + w[1] * ref_hic(zi, zj, za, zo, t) + w[2] * ref_mon(zi, zj, t)
+
+
+def test_fused_backward_matches_autodiff_and_finite_differences():
+    # The hand-derived backward of impl="fused" (custom_vjp) against JAX's reverse mode through
+    # the forward pass, on padded pairs under vmap, gradients w.r.t. all four embeddings and
+    # the temperature; and one entry of each against central differences of the float64
+    # reference on the truncated pair.
+    rng = np.random.default_rng(11)
+    b, m, n, d = 3, 7, 5, 4
+    zs = [jnp.asarray(rng.normal(size=(b, k, d)), jnp.float32) for k in (m, n, m, m)]
+    mask_i = jnp.asarray(np.arange(m)[None] < np.array([7, 5, 6])[:, None])
+    mask_j = jnp.asarray(np.arange(n)[None] < np.array([5, 3, 4])[:, None])
+
+    def batch(impl):
+        def f(zi, zj, za, zo, t):
+            one = lambda *a: losses.total_loss(*a[:4], t, (0.3, 0.6, 0.01), a[4], a[5], impl=impl)
+            loss, parts = jax.vmap(one)(zi, zj, za, zo, mask_i, mask_j)
+            return jnp.sum(loss) + 0.1 * jnp.sum(parts["mon"]), loss
+
+        return jax.jit(jax.value_and_grad(f, argnums=(0, 1, 2, 3, 4), has_aux=True))
+
+    (v_a, loss_a), g_a = batch("autodiff")(*zs, 0.1)
+    (v_f, loss_f), g_f = batch("fused")(*zs, 0.1)
+    np.testing.assert_allclose(loss_f, loss_a, rtol=1e-5, atol=1e-6)
+    for ga, gf in zip(g_a, g_f, strict=True):
+        np.testing.assert_allclose(gf, ga, rtol=1e-4, atol=2e-6)
+    assert float(jnp.abs(g_f[0][1, 5:]).max()) == 0.0 and float(jnp.abs(g_f[1][1, 3:]).max()) == 0.0
+    # Central differences of the reference (pair 1: 5 frames of i, 3 of j).
+    k, eps = 1, 1e-4
+    tr = [np.asarray(z[k], np.float64)[:ln] for z, ln in zip(zs, (5, 3, 5, 5), strict=True)]
+    for arg, (row, col) in ((0, (2, 1)), (1, (1, 3)), (2, (4, 0)), (3, (0, 2))):
+        plus = [x.copy() for x in tr]
+        minus = [x.copy() for x in tr]
+        plus[arg][row, col] += eps
+        minus[arg][row, col] -= eps
+        fd = (_ref_total(*plus, 0.1) - _ref_total(*minus, 0.1)) / (2 * eps)
+        np.testing.assert_allclose(float(g_f[arg][k, row, col]), fd, rtol=2e-2, atol=2e-3)
+    fd_t = (_ref_total(*tr, 0.1 + eps) - _ref_total(*tr, 0.1 - eps)) / (2 * eps)
+    g_t_one = jax.grad(
+        lambda t: losses.total_loss(*(z[k] for z in zs), t, mask_i=mask_i[k], mask_j=mask_j[k],
+                                    impl="fused")[0]  # fmt: skip
+    )(0.1)
+    np.testing.assert_allclose(float(g_t_one), fd_t, rtol=2e-2, atol=2e-3)
+
+
+def test_total_loss_impl_errors():
+    z = jnp.ones((4, 3))
+    with pytest.raises(ValueError, match="impl must be"):
+        losses.total_loss(z, z, z, z, impl="cuda")
+    with pytest.raises(ValueError, match="z_i's length 4"):
+        losses.total_loss(z, z, z[:3], z, impl="fused")
