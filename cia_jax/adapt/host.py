@@ -9,8 +9,8 @@
    `executions` of them to the adapter (after the shared safety checks), score the recorded
    executions with the same reward, `tell` (refit on the elites of the *executed* ones, as
    the paper does with real executions), and execute the policy of the iteration, the
-   best-rewarded execution so far `G(v_init + beta* n_k*)`: its success is the `iteration_i`
-   row. (Success flags are only recorded; nothing in the loop reads them.)
+   best-rewarded execution so far `G(v_init + beta* n_k*)` (the very trajectory that was
+   executed): its success is the `iteration_i` row. (Success flags are only recorded; nothing in the loop reads them.)
 
 Two choices the paper leaves open (both departures are recorded in the README):
 
@@ -197,6 +197,12 @@ class TrialRunner:
         state = self.strategy.init(lr.directions, v_init)
         if rec["reward"] is not None:  # G(v_init) (beta = 0) is the best so far until beaten
             state = state.replace(best_fitness=jnp.asarray(rec["reward"], jnp.float32))
+        # The best-rewarded execution so far, kept as the exact trajectory that was executed:
+        # regenerating it from (k, beta) gives a plan that differs in the last bits, and near a
+        # wrist singularity that is enough to send the safety checks' IK onto another branch
+        # (seen: a plan that had just run was refused as the policy).
+        reward0 = -np.inf if rec["reward"] is None else float(rec["reward"])
+        best = {"reward": reward0, "traj": plan0, "gen": gen0, "k": 0, "beta": 0.0}
         for it in range(1, cfg.iterations + 1):
             k_it = jax.random.fold_in(k_cem, it)
             k_ask = jax.random.fold_in(k_it, 1)
@@ -217,6 +223,9 @@ class TrialRunner:
                                   "sim_reward": float(sim_fit[c]), "sim_success": bool(sim_success[c]),
                                   **self._generated(gens[c])})  # fmt: skip
                 fits.append(-np.inf if r["reward"] is None else r["reward"])
+                if fits[-1] > best["reward"]:
+                    best = {"reward": fits[-1], "traj": np.asarray(trajs[c]), "gen": np.asarray(gens[c]),
+                            "k": int(kk[c]), "beta": float(beta[c])}  # fmt: skip
             kk_e = jnp.asarray([int(kk[c]) for c in order])
             beta_e = jnp.asarray([float(beta[c]) for c in order])
             if order:
@@ -225,9 +234,7 @@ class TrialRunner:
             # The policy after this iteration: the best-rewarded execution so far (the reward is
             # the only success signal the method has; the refit mean can fall between elites
             # of different directions).
-            k_pol, b_pol = int(state.best_k), float(state.best_beta)
-            v_pol = v_init + b_pol * lr.directions[k_pol]
-            genp, trajp = (np.asarray(x[0]) for x in self.plans(v_pol[None]))
+            k_pol, b_pol, genp, trajp = best["k"], best["beta"], best["gen"], best["traj"]
             rec = self.execute(f"t{trial:03d}/i{it}/policy", "policy", trajp, layout, k_rew,
                                {"trial": trial, "iteration": it, "k": k_pol, "beta": b_pol,
                                 **self._generated(genp)})  # fmt: skip
