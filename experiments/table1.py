@@ -396,7 +396,7 @@ def run_cia(ctx: Context, run: str = "cia") -> list[dict]:
     from cia_jax.adapt.log import ExecutionLog
     from cia_jax.baselines import ablations
     from cia_jax.hardware.sim_robot import SimRobot
-    from cia_jax.sim.rollout import make_batched_rollout
+    from cia_jax.sim.rollout import make_batched_simulator
 
     cfg = ctx.cfg
     if run == "cia":
@@ -409,7 +409,7 @@ def run_cia(ctx: Context, run: str = "cia") -> list[dict]:
     if run == "no_iaaformer":
         prepare_sources(ctx, ("cls",))
         cls_fit = ctx.sources["cls"].fitness
-    batched = make_batched_rollout(cfg.task, cfg.traj_steps, cfg.substeps)
+    batched = make_batched_simulator(cfg.task, cfg.traj_steps, cfg.substeps)  # MJX on a GPU, C on a CPU
 
     def simulate(layouts, trajs):
         res = batched(layouts, trajs)
