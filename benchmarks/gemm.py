@@ -19,7 +19,7 @@ This script times each of them batched over B (JAX: `einsum` under `jit`; torch:
 interleaved rounds in one process, and reports their sum: the time `total_loss`
 forward+backward cannot beat in that framework whatever is fused around the products.
 
-    python -m benchmarks.gemm [--batch 64] [--m 64] [--out DIR]
+    python -m benchmarks.gemm [--batch 64] [--m 64] [--quick] [--out DIR]
 """
 
 from __future__ import annotations
@@ -56,7 +56,10 @@ def main(argv=None) -> dict:
     ap.add_argument("--m", type=int, default=64)
     ap.add_argument("--rounds", type=int, default=9)
     ap.add_argument("--out", default=None)
+    ap.add_argument("--quick", action="store_true", help="3 rounds (for benchmarks.run --quick)")
     args = ap.parse_args(argv)
+    if args.quick:
+        args.rounds = 3
     common.tune_allocator()
     info = common.device_info()
     torch_ok = common.have_torch()
@@ -101,7 +104,8 @@ def main(argv=None) -> dict:
     )
     payload = {"benchmark": "gemm", "device": info, "batch": b, "m": args.m, "d": D, "rows": rows,
                "sum_s": tot, "sum_gflop": gflop}  # fmt: skip
-    path = common.write_json(f"gemm_{jax.default_backend()}", payload, args.out)
+    name = f"gemm_{jax.default_backend()}" + ("_quick" if args.quick else "")
+    path = common.write_json(name, payload, args.out)
     print(f"wrote {path}")
     return payload
 

@@ -15,7 +15,7 @@ import time
 import traceback
 from pathlib import Path
 
-BENCHMARKS = ("losses", "train_step", "inversion", "tscem", "rollouts")
+BENCHMARKS = ("losses", "gemm", "train_step", "inversion", "tscem", "rollouts")
 
 
 def main(argv=None) -> int:

@@ -202,7 +202,7 @@ class TrialRunner:
         # wrist singularity that is enough to send the safety checks' IK onto another branch
         # (seen: a plan that had just run was refused as the policy).
         reward0 = -np.inf if rec["reward"] is None else float(rec["reward"])
-        best = {"reward": reward0, "traj": plan0, "gen": gen0, "k": 0, "beta": 0.0}
+        best_ex = {"reward": reward0, "traj": plan0, "gen": gen0, "k": 0, "beta": 0.0}
         for it in range(1, cfg.iterations + 1):
             k_it = jax.random.fold_in(k_cem, it)
             k_ask = jax.random.fold_in(k_it, 1)
@@ -223,8 +223,8 @@ class TrialRunner:
                                   "sim_reward": float(sim_fit[c]), "sim_success": bool(sim_success[c]),
                                   **self._generated(gens[c])})  # fmt: skip
                 fits.append(-np.inf if r["reward"] is None else r["reward"])
-                if fits[-1] > best["reward"]:
-                    best = {"reward": fits[-1], "traj": np.asarray(trajs[c]), "gen": np.asarray(gens[c]),
+                if fits[-1] > best_ex["reward"]:
+                    best_ex = {"reward": fits[-1], "traj": np.asarray(trajs[c]), "gen": np.asarray(gens[c]),
                             "k": int(kk[c]), "beta": float(beta[c])}  # fmt: skip
             kk_e = jnp.asarray([int(kk[c]) for c in order])
             beta_e = jnp.asarray([float(beta[c]) for c in order])
@@ -234,7 +234,7 @@ class TrialRunner:
             # The policy after this iteration: the best-rewarded execution so far (the reward is
             # the only success signal the method has; the refit mean can fall between elites
             # of different directions).
-            k_pol, b_pol, genp, trajp = best["k"], best["beta"], best["gen"], best["traj"]
+            k_pol, b_pol, genp, trajp = best_ex["k"], best_ex["beta"], best_ex["gen"], best_ex["traj"]
             rec = self.execute(f"t{trial:03d}/i{it}/policy", "policy", trajp, layout, k_rew,
                                {"trial": trial, "iteration": it, "k": k_pol, "beta": b_pol,
                                 **self._generated(genp)})  # fmt: skip
