@@ -52,8 +52,8 @@ def _pair_fn(name: str, impl: str = "auto"):
 
 
 def other_impl() -> str:
-    """The `total_loss` gradient implementation that `impl="auto"` does not pick here."""
-    return "fused" if jax.default_backend() == "cpu" else "autodiff"
+    """The `total_loss` gradient implementation that `impl="auto"` does not pick."""
+    return "fused"
 
 
 def jax_fn(name: str, mode: str, impl: str = "auto"):
@@ -319,8 +319,8 @@ def main(argv=None) -> dict:
         "quick": args.quick,
         "torch": torch_ok,
         "notes": "speedup_vs[X] = median time of X / median time of JAX (> 1: JAX faster); "
-        "'jax' is total_loss with impl='auto' (autodiff on a CPU, fused elsewhere), "
-        "'jax_fused' / 'jax_autodiff' the other gradient implementation in the same run. "
+        "'jax' is total_loss with impl='auto' (= autodiff), 'jax_fused' the hand-derived "
+        "backward (impl='fused') in the same run. "
         "fp32 rows on GPU use true fp32 matmuls in both frameworks (JAX precision HIGHEST, "
         "torch allow_tf32 False); 'tf32' rows use JAX DEFAULT precision and torch "
         "allow_tf32 True and their roofline uses the TF32 peak. torch.compile runs on a "

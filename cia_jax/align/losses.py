@@ -250,15 +250,16 @@ def total_loss(
         Hessians). `"fused"`: a hand-derived backward (`jax.custom_vjp`) that reuses the
         forward's softmaxes and folds the backward into five products, two of them wide
         (`[M, K + M] x [K + M, D]` for `d z_i`; the symmetric `s_ii` block needs one product,
-        not two); reverse mode only. `"auto"`: `"autodiff"` on the CPU (where it measured
-        faster: `benchmarks/README.md`), `"fused"` on accelerators.
+        not two); reverse mode only. `"auto"`: `"autodiff"`, the measured default (on the
+        CPU fused measured ~15 % slower; on a GPU it has not been measured yet:
+        `benchmarks/README.md`, where every `total_loss` row times both).
 
     Returns:
       `(loss, {"tcc": ..., "hic": ..., "mon": ..., "total": ...})`, all scalars.
     """
     mask_i, mask_j = _masks(z_i, z_j, mask_i, mask_j)
     if impl == "auto":
-        impl = "autodiff" if jax.default_backend() == "cpu" else "fused"
+        impl = "autodiff"
     if impl == "fused":
         if z_action_aug.shape[0] != z_i.shape[0] or z_object_aug.shape[0] != z_i.shape[0]:
             raise ValueError(
