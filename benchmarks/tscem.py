@@ -1,7 +1,8 @@
 """Benchmark of one TS-CEM iteration with rollouts and reward included, candidates/s.
 
 One iteration, as the host loop runs it (jitted pieces, one sync at the end):
-`TSCEM.ask` (P candidate latents) -> TrajGAN `generate` (vmap) -> MJX batched rollout of
+`TSCEM.ask` (P candidate latents) -> TrajGAN `generate` (vmap) -> MJX batched rollout (or,
+`--rollouts c`, the CPU host's MuJoCo C twin, one candidate after another) of
 every candidate in the scene (`cia_jax.sim.rollout.make_batched_rollout`, one layout
 broadcast to the batch, as the host simulates its belief of one scene) -> IAAformer
 alignment fitness against human embeddings (`cia_jax.adapt.reward.alignment_fitness`) ->
@@ -29,12 +30,12 @@ from cia_jax.adapt.reward import alignment_fitness, embed_batch
 from cia_jax.adapt.tscem import TSCEM
 from cia_jax.align.model import IAAConfig, init_params
 from cia_jax.sim import scenes
-from cia_jax.sim.rollout import make_batched_rollout
+from cia_jax.sim.rollout import make_batched_simulator
 from cia_jax.trajgan.model import TrajGANConfig
 from cia_jax.trajgan.train import generate
 
 
-def build(task: str, popsize: int, steps: int, substeps: int, quick: bool):
+def build(task: str, popsize: int, steps: int, substeps: int, quick: bool, rollouts: str = "mjx"):
     """`(iteration, rollout_only, state, args)` for one benchmark configuration."""
     gan_cfg = dataclasses.replace(TrajGANConfig.quick() if quick else TrajGANConfig(), steps=steps,
                                   tokens=min(16, steps))  # fmt: skip
@@ -49,7 +50,7 @@ def build(task: str, popsize: int, steps: int, substeps: int, quick: bool):
     state = strategy.init(jnp.asarray(q.T, jnp.float32), jnp.zeros(8))
     layout = scenes.sample_layout(task, jax.random.key(7))
     layouts = jax.tree.map(lambda x: jnp.broadcast_to(x, (popsize,) + x.shape), layout)
-    rollout = make_batched_rollout(task, steps, substeps)
+    rollout = make_batched_simulator(task, steps, substeps, rollouts)
 
     gen = jax.jit(jax.vmap(generate, in_axes=(None, 0)))
 
@@ -67,8 +68,8 @@ def build(task: str, popsize: int, steps: int, substeps: int, quick: bool):
     return iteration, rollout_only, state
 
 
-def bench(task, popsize, steps, substeps, quick, rounds):
-    iteration, rollout_only, state = build(task, popsize, steps, substeps, quick)
+def bench(task, popsize, steps, substeps, quick, rounds, rollouts="mjx"):
+    iteration, rollout_only, state = build(task, popsize, steps, substeps, quick, rollouts)
     keys = jax.random.split(jax.random.key(9), rounds + 2)
     t0 = time.perf_counter()
     common.block(rollout_only())
@@ -85,7 +86,7 @@ def bench(task, popsize, steps, substeps, quick, rounds):
     med, ro = float(np.median(it_times)), float(np.median(ro_times))
     phys = popsize * steps * substeps
     return {
-        "task": task, "popsize": popsize, "traj_steps": steps, "substeps": substeps,
+        "task": task, "popsize": popsize, "traj_steps": steps, "substeps": substeps, "rollouts": rollouts,
         "first_call_s": first_s, "rollout_first_call_s": rollout_first_s,
         "median_s": med, "min_s": min(it_times), "rounds": rounds,
         "candidates_per_s": popsize / med,
@@ -105,6 +106,8 @@ def main(argv=None) -> dict:
     ap.add_argument("--out", default=None)
     ap.add_argument("--rollout-batches", type=int, nargs="*", default=[],
                     help="also time bare MJX rollouts at these batches (benchmarks.rollouts.bench_mjx)")  # fmt: skip
+    ap.add_argument("--rollouts", choices=("mjx", "c"), default="mjx",
+                    help="candidates rolled out batched in MJX or one by one on MuJoCo C (the CPU host's choice)")  # fmt: skip
     args = ap.parse_args(argv)
     common.tune_allocator()  # see common.tune_allocator
     gpu = jax.default_backend() == "gpu"
@@ -124,11 +127,13 @@ def main(argv=None) -> dict:
         "rows": rows,
     }
     name = "tscem_gpu" if gpu else ("tscem_cpu_quick" if args.quick else "tscem_cpu")
+    name += "_c" if args.rollouts == "c" else ""
     for p, steps, sub in grid:
-        row = bench(args.task, p, steps, sub, args.quick, rounds=2 if args.quick else 3)
+        rounds = 1 if args.rollouts == "c" and p >= 256 else (2 if args.quick else 3)
+        row = bench(args.task, p, steps, sub, args.quick, rounds=rounds, rollouts=args.rollouts)
         rows.append(row)
         common.write_json(name, payload, args.out)  # after every row
-        print(f"tscem {args.task} P={p:5d} steps={steps}x{sub} {row['median_s']:8.3f} s/iter "
+        print(f"tscem {args.task} {args.rollouts} P={p:5d} steps={steps}x{sub} {row['median_s']:8.3f} s/iter "
               f"{row['candidates_per_s']:9.1f} candidates/s rollout share "
               f"{row['rollout_share']:.2f} compile {row['first_call_s']:.1f} s", flush=True)  # fmt: skip
     for b in args.rollout_batches:  # the sim helper's rollout benchmark, same process
