@@ -4,8 +4,9 @@
    layout) becomes the contact target of the tool point (`synthetic.contact_tcp`), and GAN
    inversion gives `v_init` and the success confidence (rejected below the threshold).
 2. `no_iteration`: `G(v_init)` is executed on the adapter.
-3. Each TS-CEM iteration: `ask` many candidates, roll them out batched in MJX on the scene as
-   the host believes it to be, rank them by the IAAformer reward, send the best
+3. Each TS-CEM iteration: `ask` many candidates, roll them out (the `simulate` callable:
+   batched MJX, or on a CPU its MuJoCo C twin, `cia_jax.sim.rollout.make_batched_simulator`)
+   on the scene as the host believes it to be, rank them by the IAAformer reward, send the best
    `executions` of them to the adapter (after the shared safety checks), score the recorded
    executions with the same reward, `tell` (refit on the elites of the *executed* ones, as
    the paper does with real executions), and execute the policy of the iteration, the
