@@ -286,12 +286,6 @@ def total_loss(
 # --- the fused kernel: forward with saved softmaxes, hand-derived backward -------------------
 
 
-def _lse(x: jax.Array) -> jax.Array:
-    """Row log-sum-exp (max-shifted) of `[..., K]` -> `[...]`."""
-    mx = jnp.max(x, axis=-1, keepdims=True)
-    return (mx + jnp.log(jnp.sum(jnp.exp(x - mx), axis=-1, keepdims=True)))[..., 0]
-
-
 def _fused_fwd(z_i, z_j, z_a, z_o, mask_i, mask_j, t):
     """The three losses of one pair and the residuals of `_fused_bwd` (same formulas as
     `pair_sims` and the `*_from_sims` functions)."""
@@ -302,13 +296,13 @@ def _fused_fwd(z_i, z_j, z_a, z_o, mask_i, mask_j, t):
     ni = keys[:m]
     s = ni @ keys.T  # [M, K]
     l_ij = jnp.where(mask_j[None, :], s[:, m : m + n] / t, _NEG)
-    alpha = jnp.exp(l_ij - _lse(l_ij)[:, None])
+    alpha = jnp.exp(l_ij - jax.nn.logsumexp(l_ij, axis=-1)[:, None])
     u = alpha @ z_j  # soft nearest neighbours (Eq. 3.6), unnormalised
     ru = jax.lax.rsqrt(jnp.sum(u * u, axis=-1, keepdims=True) + EPS)
     zh = u * ru
     rr = zh @ ni.T  # [M, M]
     tl = jnp.where(mask_i[None, :], rr / t, _NEG)
-    lse_t = _lse(tl)
+    lse_t = jax.nn.logsumexp(tl, axis=-1)
     fi = mask_i.astype(z_i.dtype)
     c = 1.0 / jnp.maximum(jnp.sum(fi), 1.0)
     tcc = jnp.sum((lse_t - jnp.diagonal(tl)) * fi) * c
@@ -320,7 +314,7 @@ def _fused_fwd(z_i, z_j, z_a, z_o, mask_i, mask_j, t):
          jnp.broadcast_to(jnp.concatenate([mask_i, mask_i])[None, :], (m, 2 * m))], axis=-1,
     )  # fmt: skip
     q = jnp.where(keep, s / t, _NEG)
-    lse_q = _lse(q)
+    lse_q = jax.nn.logsumexp(q, axis=-1)
     hic = jnp.sum((lse_q - pos) * fi) * c
     k = jnp.cumsum(mask_j.astype(z_j.dtype))
     mi = jnp.sum(alpha * k[None, :], axis=-1)
