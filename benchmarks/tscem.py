@@ -1,7 +1,9 @@
 """Benchmark of one TS-CEM iteration with rollouts and reward included, candidates/s.
 
 One iteration, as the host loop runs it (jitted pieces, one sync at the end):
-`TSCEM.ask` (P candidate latents) -> TrajGAN `generate` (vmap) -> MJX batched rollout (or,
+`TSCEM.ask` (P candidate latents) -> TrajGAN `generate` (vmap) -> feasible plans
+(`cia_jax.adapt.feasible.feasible_plans`, the joint-speed-limited path the host executes,
+including each plan's start-branch search) -> MJX batched rollout (or,
 `--rollouts c`, the CPU host's MuJoCo C twin, one candidate after another) of
 every candidate in the scene (`cia_jax.sim.rollout.make_batched_rollout`, one layout
 broadcast to the batch, as the host simulates its belief of one scene) -> IAAformer
@@ -26,10 +28,11 @@ import numpy as np
 
 from benchmarks import common
 from benchmarks.inversion import make_params
+from cia_jax.adapt.feasible import feasible_plans
 from cia_jax.adapt.reward import alignment_fitness, embed_batch
 from cia_jax.adapt.tscem import TSCEM
 from cia_jax.align.model import IAAConfig, init_params
-from cia_jax.sim import scenes
+from cia_jax.sim import model, scenes
 from cia_jax.sim.rollout import make_batched_simulator
 from cia_jax.trajgan.model import TrajGANConfig
 from cia_jax.trajgan.train import generate
@@ -53,17 +56,19 @@ def build(task: str, popsize: int, steps: int, substeps: int, quick: bool, rollo
     rollout = make_batched_simulator(task, steps, substeps, rollouts)
 
     gen = jax.jit(jax.vmap(generate, in_axes=(None, 0)))
+    dt = substeps * model.TIMESTEP
+    plans = lambda g, v: feasible_plans(gen(g, v), dt)  # what the host loop rolls out
 
     def iteration(state, key):
         # Jitted pieces composed on the host (as `cia_jax.adapt.host` does): the rollout is
         # compiled once and shared with `rollout_only`; one sync at the end.
         k_ask, k_fit = jax.random.split(key)
         cand, kk, beta, state = strategy.ask(state, k_ask)
-        res = rollout(layouts, gen(gan, cand))
+        res = rollout(layouts, plans(gan, cand))
         fit = alignment_fitness(iaa, res.priors, z_h, humans.mask, k_fit, iaa_cfg)
         return strategy.tell(state, kk, beta, fit), (fit, res.success)
 
-    trajs0 = gen(gan, strategy.ask(state, jax.random.key(8))[0])
+    trajs0 = plans(gan, strategy.ask(state, jax.random.key(8))[0])
     rollout_only = lambda: rollout(layouts, trajs0)
     return iteration, rollout_only, state
 
@@ -122,7 +127,7 @@ def main(argv=None) -> dict:
         "benchmark": "tscem",
         "device": info,
         "quick": args.quick,
-        "notes": "JAX only. One iteration of jitted pieces: ask -> generate -> MJX rollout -> IAAformer "
+        "notes": "JAX only. One iteration of jitted pieces: ask -> generate -> feasible plans -> rollout -> IAAformer "
         "reward -> tell. quick: 16 trajectory steps x 2 substeps and small networks.",
         "rows": rows,
     }

@@ -6,7 +6,7 @@ ask for more than the vendor joint speeds, and the streaming checks (`hardware.s
 rightly refuse such a path before anything moves. The paper's robot (Sec. 4.1) executes what
 its controller can track; we make that explicit and checkable:
 
-    q_0 = IK(traj[0])                                 (`rollout.initial_state`'s seeds)
+    q_0 = IK(traj[0]) on the branch that follows traj best  (`control.start_joints`)
     q_t = ik_step(q_{t-1}, traj[t], speed_scale * dt)   (joint position and speed limits)
     plan[t] = (tcp_pose(q_t), traj[t, 6])
 
@@ -49,14 +49,8 @@ def plan_joints(traj: jax.Array, dt: float, speed_scale: float = SPEED_SCALE) ->
       speed_scale: fraction of `rm65.JOINT_SPEED_MAX` allowed.
     """
     traj = jnp.asarray(traj, jnp.float32)
-    q0 = control.solve_ik_multi(traj[0, :6], rollout.ik_seeds())
-
-    def step(q, row):
-        q = control.ik_step(q, row[:6], speed_scale * dt)
-        return q, q
-
-    _, qs = jax.lax.scan(step, q0, traj)
-    return qs
+    q0 = control.start_joints(traj, rollout.ik_seeds(), speed_scale * dt)
+    return control.track(q0, traj, speed_scale * dt)
 
 
 def feasible_plan(traj: jax.Array, dt: float, speed_scale: float = SPEED_SCALE) -> jax.Array:

@@ -21,6 +21,7 @@ trajectory first passes the shared safety checks, exactly as on the real arm.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import hashlib
 import time
 
@@ -40,10 +41,11 @@ from cia_jax.sim.rollout import ik_seeds, rollout_c
 DR_FIELDS = ("pair_friction", "dof_damping", "actuator_gainprm", "actuator_biasprm")
 
 
-@jax.jit
-def _start_ik(pose: jax.Array) -> jax.Array:
-    """`[6]` joints where the simulated arm starts for a first frame `pose [6]`."""
-    return control.solve_ik_multi(pose, ik_seeds())
+@functools.partial(jax.jit, static_argnames="dt")
+def _start_ik(traj: jax.Array, dt: float) -> jax.Array:
+    """`[6]` joints where the simulated arm starts for `traj [steps, 7]` (rows `dt` apart):
+    `rollout.initial_state`'s choice, the branch its controller follows the trajectory best."""
+    return control.start_joints(traj, ik_seeds(), dt)
 
 
 def _scene_key(layout: scenes.Layout, seed: int) -> jax.Array:
@@ -88,11 +90,15 @@ class SimRobot(AdapterBase):
     def validate(self, traj, confidence=None):
         """Shared safety checks on the trajectory as the real arm would stream it (resampled to
         the controller period `stream_period_s`, as `RealmanRM65` does), warm-started where the
-        simulated arm starts: the IK of the first frame from the rollout's fixed seeds
-        (`cia_jax.sim.rollout.initial_state`; a single seed at the home configuration can miss
-        a start pose the arm does reach)."""
+        simulated arm starts: the IK of the first frame on the branch the controller follows
+        the trajectory best (`cia_jax.sim.rollout.initial_state`, `control.start_joints`; the
+        home configuration alone, or the branch fitting frame 0 best, can be one from which the
+        arm cannot follow the rest)."""
         traj = np.asarray(traj, np.float64)
-        q0 = _start_ik(jnp.asarray(traj[0, :6], jnp.float32))
+        shaped = traj.ndim == 2 and traj.shape[1] == 7 and traj.shape[0] >= 2
+        if not shaped or not np.all(np.isfinite(traj)):
+            return check_trajectory(traj, self.safety, confidence=confidence)  # names the problem
+        q0 = _start_ik(jnp.asarray(traj, jnp.float32), self.substeps * sim_model.TIMESTEP)
         stream = resample(traj, self.substeps * sim_model.TIMESTEP, self.stream_period_s)
         cfg = dataclasses.replace(self.safety, start_q=tuple(float(x) for x in np.asarray(q0)))
         return check_trajectory(stream, cfg, confidence=confidence)

@@ -105,6 +105,45 @@ def solve_ik_multi(target: jax.Array, seeds: jax.Array, iters: int = 80) -> jax.
     return sols[jnp.argmin(score)]
 
 
+def track(q0: jax.Array, traj: jax.Array, dt: float, iters: int = IK_ITERS) -> jax.Array:
+    """`[T, 6]` joint commands of `ik_step` following `traj [T, >=6]` from `q0 [6]` (the
+    controller's speed-limited path: row t's command after one period `dt` toward row t)."""
+    traj = jnp.asarray(traj, jnp.float32)
+
+    def step(q, row):
+        q = ik_step(q, row[:6], dt, iters)
+        return q, q
+
+    return jax.lax.scan(step, jnp.asarray(q0, jnp.float32), traj)[1]
+
+
+def start_joints(traj: jax.Array, seeds: jax.Array, dt: float, iters: int = 80) -> jax.Array:
+    """`[6]` start joints for `traj [T, >=6]`: the IK solution of its first row from which the
+    speed-limited controller (`track` at period `dt`) follows the whole trajectory best.
+
+    A first pose has up to eight IK branches (elbow, wrist, shoulder; joint 6 also repeats
+    every 360 deg), and the branch that fits frame 0 best can be pinned at a joint limit a few
+    rows later while another one follows every row (seen on generated grasps: 17 cm of
+    tracking error on one branch, none on the other). Each seed's solution of frame 0 is
+    tracked through the trajectory; the one with the least mean tracking error (position in
+    metres plus `ROT_WEIGHT` x rotation in radians) wins, ties within 1 mm going to the
+    solution farthest from the joint limits. A pure function of the trajectory: the planner,
+    the MJX and MuJoCo C rollouts and the simulated robot all start on the same branch.
+    """
+    traj = jnp.asarray(traj, jnp.float32)
+    sols = jax.vmap(lambda s: solve_ik(s, traj[0, :6], iters))(jnp.asarray(seeds, jnp.float32))
+    paths = jax.vmap(lambda q0: track(q0, traj, dt))(sols)  # [S, T, 6]
+    err = jax.vmap(jax.vmap(pose_error, in_axes=(0, 0)), in_axes=(0, None))(paths, traj[:, :6])
+    cost = jnp.mean(
+        jnp.linalg.norm(err[..., :3], axis=-1)
+        + ROT_WEIGHT * jnp.linalg.norm(err[..., 3:], axis=-1),
+        axis=1,
+    )
+    slack = jnp.min(jnp.asarray(rm65.JOINT_LIMIT, jnp.float32) - jnp.abs(sols), axis=1)
+    score = jnp.where(cost < cost.min() + 1e-3, -slack, jnp.inf)
+    return sols[jnp.argmin(score)]
+
+
 def tcp_pose7(q: jax.Array) -> jax.Array:
     """`[6]` tcp pose (position, axis-angle) in the anchor frame for joints `q [6]`."""
     pos, rot, _ = tcp_pose_and_jacobian(q)

@@ -158,10 +158,11 @@ def _result(task, obs, q_cmd, layout, dt) -> RolloutResult:
     )
 
 
-def initial_state(task: str, m: mjx.Model, layout: scenes.Layout, traj: jax.Array):
-    """`(model, qpos0, q_cmd0)` with the layout applied and the arm at the IK of `traj[0]`."""
+def initial_state(task: str, m: mjx.Model, layout: scenes.Layout, traj: jax.Array, dt: float):
+    """`(model, qpos0, q_cmd0)` with the layout applied and the arm at the IK of `traj[0]` on
+    the branch the controller (period `dt`) follows `traj` best (`control.start_joints`)."""
     m, qpos0 = scenes.apply_layout(task, m, layout)
-    q0 = control.solve_ik_multi(traj[0, :6], ik_seeds())
+    q0 = control.start_joints(traj, ik_seeds(), dt)
     qpos0 = qpos0.at[scenes.ids(task)["arm_qpos"]].set(q0)
     return m, qpos0, q0
 
@@ -197,7 +198,7 @@ def rollout(
       dr_key: optional PRNG key for `randomize.randomize` (domain randomisation).
     """
     dt = substeps * model.TIMESTEP
-    m, qpos0, q0 = initial_state(task, m, layout, traj)
+    m, qpos0, q0 = initial_state(task, m, layout, traj, dt)
     if dr_key is not None:
         m = randomize.randomize(m, dr_key)
     ctrl0 = jnp.concatenate([q0, hand.hand_targets(traj[0, 6])])
@@ -248,7 +249,7 @@ def make_batched_rollout(task: str, steps: int, substeps: int, domain_rand: bool
 @functools.cache
 def _jitted(task: str, substeps: int):
     dt = substeps * model.TIMESTEP
-    init = jax.jit(lambda lay, tr: initial_state(task, scenes.mjx_model(task), lay, tr))
+    init = jax.jit(lambda lay, tr: initial_state(task, scenes.mjx_model(task), lay, tr, dt))
     cmd = jax.jit(lambda q, row: commands(q, row, dt))
     obs = jax.jit(lambda gs, lay, v, q0, er: observe(task, gs, lay, v, q0, er))
     res = jax.jit(lambda o, qc, lay: _result(task, o, qc, lay, dt))

@@ -1,0 +1,87 @@
+"""The start branch: `control.start_joints` picks the IK branch of frame 0 that can follow the
+whole trajectory, and the planner, the rollouts and the simulated robot all use it.
+
+The fixture is a real case: `G(v_init)` of trial 2 of the default grasp run
+(`tests/adapt/data/grasp_trial2_generated.json`). Its first pose is not exactly reachable, and
+the branch that fits it best (the old rule, `control.solve_ik_multi` on frame 0) ends pinned at
+the joint 2 and 3 limits, more than 15 cm off the generated path a few rows later, while
+another branch follows the rest of it exactly. Tracking errors are measured independently of
+the controller's own kinematics: the SDK-checked forward kinematics `rm65.tcp_pose_in_origin`
+and scipy's rotations.
+"""
+
+import json
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from cia_jax.adapt import feasible
+from cia_jax.hardware.sim_robot import SimRobot, _start_ik
+from cia_jax.sim import control, model, rm65, rollout, scenes
+from cia_jax.tasks import robot_command
+
+DT = 20 * model.TIMESTEP  # 80 ms rows, the default config's
+GEN = np.asarray(
+    json.loads((Path(__file__).parent / "data" / "grasp_trial2_generated.json").read_text())[
+        "generated"
+    ],
+    np.float32,
+)
+
+
+def _tracking_error(qs: np.ndarray, traj: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per-row position (metres) and rotation (radians) error of joints `qs` against `traj`."""
+    pe, re = [], []
+    for q, row in zip(qs, traj, strict=True):
+        p, r = (np.asarray(x, np.float64) for x in rm65.tcp_pose_in_origin(jnp.asarray(q)))
+        pe.append(np.linalg.norm(p - row[:3]))
+        rel = Rotation.from_rotvec(row[3:6]).as_matrix() @ r.T
+        re.append(Rotation.from_matrix(rel).magnitude())
+    return np.asarray(pe), np.asarray(re)
+
+
+def _mean_cost(q0) -> float:
+    qs = np.asarray(control.track(jnp.asarray(q0), jnp.asarray(GEN), DT))
+    pe, re = _tracking_error(qs, GEN)
+    return float(np.mean(pe + control.ROT_WEIGHT * re))
+
+
+def test_start_branch_follows_the_trajectory_where_the_frame0_fit_does_not():
+    seeds = rollout.ik_seeds()
+    q_new = control.start_joints(jnp.asarray(GEN), seeds, DT)
+    q_old = control.solve_ik_multi(jnp.asarray(GEN[0, :6]), seeds)
+    # The old rule's branch is pinned at joint limits and loses the path; the new one follows.
+    old_pe, _ = _tracking_error(np.asarray(control.track(q_old, jnp.asarray(GEN), DT)), GEN)
+    new_pe, _ = _tracking_error(np.asarray(control.track(q_new, jnp.asarray(GEN), DT)), GEN)
+    assert old_pe.max() > 0.15, old_pe.max()
+    assert np.median(new_pe) < 0.005 and new_pe[8:].max() < 0.05, (np.median(new_pe), new_pe.max())
+    # Among every seed's solution of frame 0, the choice has the least mean tracking cost
+    # (within the 1 mm tie band), measured with the independent kinematics.
+    sols = np.asarray(jax.vmap(lambda s: control.solve_ik(s, jnp.asarray(GEN[0, :6]), 80))(seeds))
+    costs = np.asarray([_mean_cost(s) for s in sols])
+    assert _mean_cost(q_new) <= costs.min() + 1.5e-3, (_mean_cost(q_new), costs.min())
+
+
+def test_planner_rollout_and_sim_robot_start_on_the_same_branch():
+    plan = np.asarray(feasible.feasible_plans(jnp.asarray(GEN[None]), DT)[0])
+    q_plan = np.asarray(feasible.plan_joints(jnp.asarray(GEN), DT))
+    # The plan is the FK of its joints (independent kinematics), within float32.
+    pe, re = _tracking_error(q_plan, plan)
+    assert pe.max() < 1e-4 and re.max() < 1e-3
+    robot = SimRobot("grasp", substeps=20, perturb=False)
+    cmd = np.asarray(robot_command("grasp", plan))
+    q_robot = np.asarray(_start_ik(jnp.asarray(cmd), DT))
+    lay = scenes.sample_layout("grasp", jax.random.PRNGKey(0))
+    _, _, q_roll = rollout.initial_state(
+        "grasp", scenes.mjx_model("grasp"), lay, jnp.asarray(cmd), DT
+    )
+    np.testing.assert_allclose(np.asarray(q_roll), q_robot, atol=1e-5)
+    # The robot starts where the plan starts (up to joint 6's 360-degree twin) and the plan,
+    # streamed at 20 ms, passes the shared safety checks from there.
+    d = (q_robot - q_plan[0] + np.pi) % (2 * np.pi) - np.pi
+    assert np.abs(d).max() < 0.02, np.degrees(d)
+    rep = robot.validate(cmd)
+    assert rep.ok, rep.reasons
