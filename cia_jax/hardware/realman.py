@@ -10,9 +10,11 @@ offset `t` of `rm65`.
 Execution of one trajectory (`execute`):
 1. resample to the controller period when `traj_dt` differs (linear position, geodesic
    rotation, nearest gripper), then the shared safety checks (`safety.check_trajectory`) with
-   the IK warm-started from the arm's current joints; a refused trajectory sends nothing;
+   the IK started on the trajectory's start branch (`safety.start_branch`: the IK solution of
+   frame 0 the controller can follow the whole trajectory from, ties to the one nearest the
+   arm's current joints); a refused trajectory sends nothing;
 2. hand to the first gripper state (`rm_set_hand_angle`; skipped in dry run, where only the
-   arm is simulated by the controller), then a planned joint move to the IK solution of frame
+   arm is simulated by the controller), then a planned joint move to that solution of frame
    0 (`rm_movej`, blocking, bounded);
 3. per frame, every `period_s`: `rm_movep_canfd` (pass-through, no reply), the hand only when
    the binary gripper state changes, then `rm_get_current_arm_state` to record the executed
@@ -48,7 +50,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from cia_jax.hardware.base import AdapterBase, Execution, SafetyError, SafetyReport
-from cia_jax.hardware.safety import SafetyConfig, check_trajectory
+from cia_jax.hardware.safety import SafetyConfig, check_trajectory, start_branch
 from cia_jax.priors.format import Priors
 from cia_jax.sim import camera, rm65
 
@@ -283,11 +285,17 @@ class RealmanRM65(AdapterBase):
         return traj
 
     def validate(self, traj, confidence: float | None = None) -> SafetyReport:
-        """Safety checks at the controller period, IK seeded with the current joints."""
+        """Safety checks at the controller period, from the start branch of the trajectory
+        (`safety.start_branch`: the IK solution of frame 0 the controller can follow the whole
+        trajectory from, ties to the one nearest the current joints); the approach `rm_movej`
+        goes there."""
         return self._validate_prepared(self._prepare(traj), confidence)
 
     def _validate_prepared(self, traj: np.ndarray, confidence: float | None) -> SafetyReport:
-        start = self.current_joints() if self._arm is not None else self.safety.start_q
+        current = self.current_joints() if self._arm is not None else self.safety.start_q
+        start = current
+        if traj.ndim == 2 and traj.shape[1] == 7 and traj.shape[0] >= 2 and np.all(np.isfinite(traj)):
+            start = start_branch(traj, self.period_s, current)
         cfg = dataclasses.replace(self.safety, dt=self.period_s, start_q=tuple(map(float, start)))
         return check_trajectory(traj, cfg, confidence)
 

@@ -24,6 +24,7 @@ TS-CEM iteration can be checked in one call.
 from __future__ import annotations
 
 import dataclasses
+import functools
 
 import jax
 import jax.numpy as jnp
@@ -31,7 +32,7 @@ import numpy as np
 
 from cia_jax.hardware.base import SafetyReport
 from cia_jax.priors.kinematics import axis_angle_to_matrix
-from cia_jax.sim import rm65
+from cia_jax.sim import control, rm65, rollout
 from cia_jax.tasks import LAYOUT_RANGES
 
 DEG = np.pi / 180.0
@@ -189,6 +190,21 @@ solve_ik_batch = jax.jit(
 
 
 # --- the checks (numpy at the edge) ------------------------------------------------------------
+
+
+@functools.partial(jax.jit, static_argnames="dt")
+def _start_branch(traj: jax.Array, dt: float, current: jax.Array) -> jax.Array:
+    seeds = jnp.concatenate([current[None], rollout.ik_seeds()])
+    return control.start_joints(traj, seeds, dt, prefer=current)
+
+
+def start_branch(traj, dt: float, current=None) -> np.ndarray:
+    """`[6]` joints (radians) an adapter starts `traj [steps, 7]` (rows `dt` s apart) from: the
+    IK branch of frame 0 from which the controller follows the trajectory best
+    (`cia_jax.sim.control.start_joints`), over the rollouts' fixed seeds plus `current` (the
+    arm's present joints; ties go to the branch nearest them). None: `DEFAULT_START_Q`."""
+    cur = np.asarray(DEFAULT_START_Q if current is None else current, np.float32)
+    return np.asarray(_start_branch(jnp.asarray(traj, jnp.float32), float(dt), jnp.asarray(cur)))
 
 
 def check_trajectory(

@@ -117,7 +117,9 @@ def track(q0: jax.Array, traj: jax.Array, dt: float, iters: int = IK_ITERS) -> j
     return jax.lax.scan(step, jnp.asarray(q0, jnp.float32), traj)[1]
 
 
-def start_joints(traj: jax.Array, seeds: jax.Array, dt: float, iters: int = 80) -> jax.Array:
+def start_joints(
+    traj: jax.Array, seeds: jax.Array, dt: float, iters: int = 80, prefer: jax.Array | None = None
+) -> jax.Array:
     """`[6]` start joints for `traj [T, >=6]`: the IK solution of its first row from which the
     speed-limited controller (`track` at period `dt`) follows the whole trajectory best.
 
@@ -127,8 +129,9 @@ def start_joints(traj: jax.Array, seeds: jax.Array, dt: float, iters: int = 80) 
     tracking error on one branch, none on the other). Each seed's solution of frame 0 is
     tracked through the trajectory; the one with the least mean tracking error (position in
     metres plus `ROT_WEIGHT` x rotation in radians) wins, ties within 1 mm going to the
-    solution farthest from the joint limits. A pure function of the trajectory: the planner,
-    the MJX and MuJoCo C rollouts and the simulated robot all start on the same branch.
+    solution farthest from the joint limits, or, given `prefer [6]` (a real arm's current
+    joints), to the one nearest it. A pure function of the trajectory: the planner, the MJX
+    and MuJoCo C rollouts and the simulated robot all start on the same branch.
     """
     traj = jnp.asarray(traj, jnp.float32)
     sols = jax.vmap(lambda s: solve_ik(s, traj[0, :6], iters))(jnp.asarray(seeds, jnp.float32))
@@ -139,8 +142,11 @@ def start_joints(traj: jax.Array, seeds: jax.Array, dt: float, iters: int = 80) 
         + ROT_WEIGHT * jnp.linalg.norm(err[..., 3:], axis=-1),
         axis=1,
     )
-    slack = jnp.min(jnp.asarray(rm65.JOINT_LIMIT, jnp.float32) - jnp.abs(sols), axis=1)
-    score = jnp.where(cost < cost.min() + 1e-3, -slack, jnp.inf)
+    if prefer is None:
+        tie = -jnp.min(jnp.asarray(rm65.JOINT_LIMIT, jnp.float32) - jnp.abs(sols), axis=1)
+    else:
+        tie = jnp.linalg.norm(sols - jnp.asarray(prefer, jnp.float32), axis=1)
+    score = jnp.where(cost < cost.min() + 1e-3, tie, jnp.inf)
     return sols[jnp.argmin(score)]
 
 

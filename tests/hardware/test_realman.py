@@ -251,3 +251,36 @@ def test_execute_resamples_to_controller_period():
         assert fake.names().count("movep_canfd") == STEPS  # 0.14 s at 20 ms: 8 frames
     np.testing.assert_allclose(np.asarray(ex.priors.wrist_pos), resample(traj, 0.028, 0.02)[:, :3],
                                atol=3e-4)  # fmt: skip
+
+
+def test_approach_goes_to_the_branch_that_can_follow_the_trajectory():
+    """The arm stands on the branch that fits frame 0 best but cannot follow the rest of a
+    recorded grasp plan (tests/adapt/data, 80 ms rows): warm-starting the checks from the
+    current joints refuses the plan, while the adapter's start branch passes it and `movej`
+    goes there before anything is streamed."""
+    import json
+    from pathlib import Path
+
+    from cia_jax.adapt import feasible
+    from cia_jax.sim import control, rollout
+
+    data = Path(__file__).parents[1] / "adapt" / "data" / "grasp_trial2_generated.json"
+    gen = jnp.asarray(json.loads(data.read_text())["generated"], jnp.float32)
+    dt = 0.08
+    plan = np.asarray(feasible.feasible_plans(gen[None], dt)[0])
+    # The old rule's start: the frame-0 IK over the fixed seeds, ties to joint-limit slack.
+    stand = np.asarray(control.solve_ik_multi(jnp.asarray(plan[0, :6]), rollout.ik_seeds()))
+    stream = resample(plan, dt, 0.02)
+    cfg = safety.SafetyConfig(start_q=tuple(map(float, stand)))
+    naive = safety.check_trajectory(stream, cfg)
+    with FakeController(joints_deg=np.rad2deg(stand)) as fake:
+        robot = _robot(fake, traj_dt=dt)
+        with robot:
+            rep = robot.validate(plan)
+            assert rep.ok, rep.reasons
+            robot.execute(plan)
+        movej = next(c for c in fake.received if c["command"] == "movej")
+    target = np.deg2rad(np.asarray(movej["joint"]) / 1e3)
+    np.testing.assert_allclose(target, rep.joints[0], atol=1e-4)
+    assert np.abs(rep.joints[0] - stand).max() > 0.5  # another branch than the one it stood on
+    assert not naive.ok, "the current-joints warm start should refuse this plan"
