@@ -50,7 +50,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from cia_jax.hardware.base import AdapterBase, Execution, SafetyError, SafetyReport
-from cia_jax.hardware.safety import SafetyConfig, check_trajectory, start_branch
+from cia_jax.hardware.safety import SafetyConfig, check_trajectory, start_branch, well_formed
 from cia_jax.priors.format import Priors
 from cia_jax.sim import camera, rm65
 
@@ -294,7 +294,7 @@ class RealmanRM65(AdapterBase):
     def _validate_prepared(self, traj: np.ndarray, confidence: float | None) -> SafetyReport:
         current = self.current_joints() if self._arm is not None else self.safety.start_q
         start = current
-        if traj.ndim == 2 and traj.shape[1] == 7 and traj.shape[0] >= 2 and np.all(np.isfinite(traj)):
+        if well_formed(traj):
             start = start_branch(traj, self.period_s, current)
         cfg = dataclasses.replace(self.safety, dt=self.period_s, start_q=tuple(map(float, start)))
         return check_trajectory(traj, cfg, confidence)

@@ -192,6 +192,17 @@ solve_ik_batch = jax.jit(
 # --- the checks (numpy at the edge) ------------------------------------------------------------
 
 
+def well_formed(traj: np.ndarray) -> bool:
+    """True for a finite `[steps >= 2, 7]` array: what check 1 of `check_trajectory` asks
+    before any IK can run (the checks themselves name what is wrong otherwise)."""
+    return (
+        traj.ndim == 2
+        and traj.shape[1] == 7
+        and traj.shape[0] >= 2
+        and bool(np.all(np.isfinite(traj)))
+    )
+
+
 @functools.partial(jax.jit, static_argnames="dt")
 def _start_branch(traj: jax.Array, dt: float, current: jax.Array) -> jax.Array:
     seeds = jnp.concatenate([current[None], rollout.ik_seeds()])

@@ -31,7 +31,7 @@ import numpy as np
 
 from cia_jax.hardware.base import AdapterBase, Execution, SafetyError
 from cia_jax.hardware.realman import resample
-from cia_jax.hardware.safety import SafetyConfig, check_trajectory
+from cia_jax.hardware.safety import SafetyConfig, check_trajectory, well_formed
 from cia_jax.priors.format import Priors
 from cia_jax.priors.kinematics import unwrap_axis_angle
 from cia_jax.sim import control, randomize, scenes
@@ -95,8 +95,7 @@ class SimRobot(AdapterBase):
         home configuration alone, or the branch fitting frame 0 best, can be one from which the
         arm cannot follow the rest)."""
         traj = np.asarray(traj, np.float64)
-        shaped = traj.ndim == 2 and traj.shape[1] == 7 and traj.shape[0] >= 2
-        if not shaped or not np.all(np.isfinite(traj)):
+        if not well_formed(traj):
             return check_trajectory(traj, self.safety, confidence=confidence)  # names the problem
         q0 = _start_ik(jnp.asarray(traj, jnp.float32), self.substeps * sim_model.TIMESTEP)
         stream = resample(traj, self.substeps * sim_model.TIMESTEP, self.stream_period_s)

@@ -100,9 +100,17 @@ def solve_ik_multi(target: jax.Array, seeds: jax.Array, iters: int = 80) -> jax.
     sols = jax.vmap(lambda s: solve_ik(s, target, iters))(jnp.asarray(seeds, jnp.float32))
     err = jax.vmap(lambda q: pose_error(q, target))(sols)
     cost = jnp.linalg.norm(err[:, :3], axis=1) + 0.1 * jnp.linalg.norm(err[:, 3:], axis=1)
-    slack = jnp.min(jnp.asarray(rm65.JOINT_LIMIT, jnp.float32) - jnp.abs(sols), axis=1)
-    score = jnp.where(cost < cost.min() + 1e-3, -slack, jnp.inf)
-    return sols[jnp.argmin(score)]
+    return _pick(sols, cost, -_limit_slack(sols))
+
+
+def _limit_slack(sols: jax.Array) -> jax.Array:
+    """`[S]` distance (radians) of each solution `sols [S, 6]` to its nearest joint limit."""
+    return jnp.min(jnp.asarray(rm65.JOINT_LIMIT, jnp.float32) - jnp.abs(sols), axis=1)
+
+
+def _pick(sols: jax.Array, cost: jax.Array, tie: jax.Array) -> jax.Array:
+    """The solution of least `cost [S]`, ties within 1e-3 going to the least `tie [S]`."""
+    return sols[jnp.argmin(jnp.where(cost < cost.min() + 1e-3, tie, jnp.inf))]
 
 
 def track(q0: jax.Array, traj: jax.Array, dt: float, iters: int = IK_ITERS) -> jax.Array:
@@ -143,11 +151,10 @@ def start_joints(
         axis=1,
     )
     if prefer is None:
-        tie = -jnp.min(jnp.asarray(rm65.JOINT_LIMIT, jnp.float32) - jnp.abs(sols), axis=1)
+        tie = -_limit_slack(sols)
     else:
         tie = jnp.linalg.norm(sols - jnp.asarray(prefer, jnp.float32), axis=1)
-    score = jnp.where(cost < cost.min() + 1e-3, tie, jnp.inf)
-    return sols[jnp.argmin(score)]
+    return _pick(sols, cost, tie)
 
 
 def tcp_pose7(q: jax.Array) -> jax.Array:

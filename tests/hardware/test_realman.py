@@ -3,13 +3,16 @@
 Network: 127.0.0.1 only (the fake binds an ephemeral loopback port).
 """
 
+import json
 import logging
+from pathlib import Path
 from types import SimpleNamespace
 
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from cia_jax.adapt import feasible
 from cia_jax.hardware import safety
 from cia_jax.hardware.base import Adapter, SafetyError
 from cia_jax.hardware.fake_controller import FakeController
@@ -23,7 +26,7 @@ from cia_jax.hardware.realman import (
     resample,
 )
 from cia_jax.priors.format import REQUIRED, validate_arrays
-from cia_jax.sim import rm65
+from cia_jax.sim import control, rm65, rollout
 from tests.hardware.hw_fixtures import STEPS, safe_traj, spin_traj
 
 pytest.importorskip("Robotic_Arm.rm_robot_interface")
@@ -258,12 +261,6 @@ def test_approach_goes_to_the_branch_that_can_follow_the_trajectory():
     recorded grasp plan (tests/adapt/data, 80 ms rows): warm-starting the checks from the
     current joints refuses the plan, while the adapter's start branch passes it and `movej`
     goes there before anything is streamed."""
-    import json
-    from pathlib import Path
-
-    from cia_jax.adapt import feasible
-    from cia_jax.sim import control, rollout
-
     data = Path(__file__).parents[1] / "adapt" / "data" / "grasp_trial2_generated.json"
     gen = jnp.asarray(json.loads(data.read_text())["generated"], jnp.float32)
     dt = 0.08
