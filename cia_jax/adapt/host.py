@@ -26,7 +26,9 @@ Two choices the paper leaves open (both departures are recorded in the README):
 
 Every execution goes to the `ExecutionLog` before the next one starts; a resumed trial reads
 recorded executions back instead of executing them again. The candidate draws depend only on
-the seeds and on recorded rewards, so a resumed trial replays the same plan.
+the seeds and on recorded rewards, so a resumed trial replays the same plan. A trial whose last
+policy is recorded is finished: its row is read from the log without simulating anything
+(`recorded_trial`), so a table over finished runs is assembled in minutes.
 """
 
 from __future__ import annotations
@@ -187,6 +189,10 @@ class TrialRunner:
             self.progress(f"  trial {trial}: rejected by inversion (confidence {conf:.3f} < {cfg.min_confidence})")
             out.update(rejected=True, **{name: False for name in self.row_names()})
             return out
+        done = self.recorded_trial(trial)
+        if done is not None:
+            self.progress(f"  trial {trial}: every execution is in the log; read back, nothing simulated or executed")
+            return {**out, **done}
         gen0, plan0 = (np.asarray(x[0]) for x in self.plans(v_init[None]))
         # One reward per trial: the same randomly chosen human demonstrations score every
         # execution and every simulated candidate of this trial, so rewards of different
@@ -247,6 +253,23 @@ class TrialRunner:
                 f"policy k={k_pol} beta={b_pol:+.2f} success={rec['success']}"
             )
         return out
+
+    def recorded_trial(self, trial: int) -> dict | None:
+        """The row of a trial whose last policy is already in the log (a finished trial of a
+        resumed run), read from the records alone; None if the trial is not finished. A finished
+        trial replayed through the loop would give the same row (every execution is read back),
+        but only after simulating every iteration's population again."""
+        its = self.cfg.iterations
+        if self.log.get(f"t{trial:03d}/i{its}/policy") is None:
+            return None
+        row = {"no_iteration": bool(self.log.get(f"t{trial:03d}/init")["success"])}
+        for it in range(1, its + 1):
+            row[f"iteration_{it}"] = bool(self.log.get(f"t{trial:03d}/i{it}/policy")["success"])
+            n = 0
+            while self.log.get(f"t{trial:03d}/i{it}/e{n:03d}") is not None:
+                n += 1
+            row[f"executed_{it}"] = n
+        return row
 
     def select_safe(self, trial: int, it: int, ranked: np.ndarray, trajs) -> list[int]:
         """The best-ranked candidates that pass the adapter's safety checks, at most

@@ -104,3 +104,48 @@ def test_classifier_fitness_ranks_the_candidates(learned, tmp_path):
     assert ablations.row_value("no_interactions", row, 1) == row["no_iteration"]
     with pytest.raises(ValueError, match="cls_fitness"):
         ablations.runner_options("no_iaaformer")
+
+
+class FirstFailsRobot(FakeRobot):
+    """Its first execution fails and every later one succeeds (the row's booleans then differ)."""
+
+    def execute(self, traj, layout=None):
+        ex = super().execute(traj, layout)
+        return Execution(priors=ex.priors, success=len(self.sent) > 1, info={})
+
+
+def test_finished_trial_is_read_back_from_the_log_without_simulating(learned, tmp_path):
+    score = lambda p: np.asarray(p.wrist_pos[:, -1, 0])
+    sims = []
+
+    def simulate(layouts, trajs):
+        sims.append(trajs.shape[0])
+        return _priors(trajs), jnp.zeros(trajs.shape[0], bool)
+
+    def runner(robot, log):
+        r = ablations.make_runner("no_inversion", "grasp", learned, CFG, simulate, robot,
+                                  lambda lay: jnp.array([0.3, -0.2, 0.0]), log, lambda s: None)  # fmt: skip
+        r.fitness_fn = lambda p, key: score(p)
+        return r
+
+    path = tmp_path / "log.jsonl"
+    robot = FirstFailsRobot()
+    live = runner(robot, ExecutionLog(path)).run_trial(0, None, jax.random.PRNGKey(5))
+    assert sims == [CFG.population] and len(robot.sent) == 1 + CFG.executions + 1
+    assert {live["no_iteration"], live["iteration_1"]} == {False, True}  # G(v_init) failed, the policy succeeded
+    assert live["executed_1"] == CFG.executions
+
+    sims.clear()
+    again = FirstFailsRobot()
+    assert runner(again, ExecutionLog(path)).run_trial(0, None, jax.random.PRNGKey(5)) == live
+    assert sims == [] and again.sent == []  # read from the log: nothing simulated or executed
+
+    # Without the last policy record the trial is not finished: the loop replays it (simulating
+    # the population again), reads the recorded candidates back and executes only the policy.
+    lines = path.read_text().splitlines()
+    cut = tmp_path / "cut.jsonl"
+    cut.write_text("\n".join(line for line in lines if '"t000/i1/policy"' not in line) + "\n")
+    resumed = FirstFailsRobot()
+    row = runner(resumed, ExecutionLog(cut)).run_trial(0, None, jax.random.PRNGKey(5))
+    assert sims == [CFG.population] and len(resumed.sent) == 1
+    assert row["no_iteration"] == live["no_iteration"] and row["executed_1"] == live["executed_1"]
