@@ -52,6 +52,26 @@ def test_table1_quick_end_to_end(tmp_path):
     assert "ETA" in r.stdout
 
 
+@pytest.mark.slow
+def test_table5_quick_end_to_end_and_read_back(tmp_path):
+    cmd = [sys.executable, "-m", "experiments.table5", "--quick", "--tasks", "grasp", "--trials", "1",
+           "--workdir", str(tmp_path)]  # fmt: skip
+    first = subprocess.run(cmd, capture_output=True, text=True, timeout=3600)
+    assert first.returncode == 0, first.stdout[-3000:] + first.stderr[-3000:]
+    out = json.loads((tmp_path / "table5_quick.json").read_text())
+    assert set(out["success_rate"]["grasp"]) == {"no_inversion", "no_interactions", "no_iaaformer", "cia"}
+    logs = sorted((tmp_path / "grasp" / "baselines").glob("*_plan_executions.jsonl"))
+    assert [p.name for p in logs] == ["cia_plan_executions.jsonl", "no_iaaformer_plan_executions.jsonl",
+                                      "no_inversion_plan_executions.jsonl"]  # fmt: skip
+    before = [p.read_bytes() for p in logs]
+    again = subprocess.run(cmd, capture_output=True, text=True, timeout=3600)
+    assert again.returncode == 0, again.stdout[-3000:] + again.stderr[-3000:]
+    # every finished trial is read from its log: same table, nothing executed or appended
+    assert json.loads((tmp_path / "table5_quick.json").read_text())["success_rate"] == out["success_rate"]
+    assert [p.read_bytes() for p in logs] == before
+    assert again.stdout.count("read back, nothing simulated or executed") == 3
+
+
 def test_safety_summary_counts_rejections_by_first_failed_check(tmp_path):
     msg = ("trajectory rejected before execution: IK infeasible within joint limits at frame 3: "
            "residual 5.6 mm, 0.8 deg (bounds 5 mm, 3 deg); joint 4 speed 457 deg/s over the limit")  # fmt: skip
