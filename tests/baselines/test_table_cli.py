@@ -27,12 +27,18 @@ def test_paper_numbers_cover_every_task_and_row():
     assert table5.PAPER_TABLE_V["no_inversion"] == {"grasp": 0.27, "open_drawer": 0.17}
 
 
-@pytest.mark.slow
-def test_table1_quick_end_to_end(tmp_path):
-    cmd = [sys.executable, "-m", "experiments.table1", "--quick", "--tasks", "grasp", "--trials", "1",
-           "--workdir", str(tmp_path)]  # fmt: skip
+def _quick_grasp(module: str, workdir) -> subprocess.CompletedProcess:
+    """`python -m experiments.MODULE --quick --tasks grasp --trials 1`, asserted to exit 0."""
+    cmd = [sys.executable, "-m", f"experiments.{module}", "--quick", "--tasks", "grasp", "--trials", "1",
+           "--workdir", str(workdir)]  # fmt: skip
     r = subprocess.run(cmd, capture_output=True, text=True, timeout=3600)
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
+    return r
+
+
+@pytest.mark.slow
+def test_table1_quick_end_to_end(tmp_path):
+    r = _quick_grasp("table1", tmp_path)
     out = json.loads((tmp_path / "table1_quick.json").read_text())
     rates = out["success_rate"]["grasp"]
     assert set(rates) == {
@@ -54,18 +60,14 @@ def test_table1_quick_end_to_end(tmp_path):
 
 @pytest.mark.slow
 def test_table5_quick_end_to_end_and_read_back(tmp_path):
-    cmd = [sys.executable, "-m", "experiments.table5", "--quick", "--tasks", "grasp", "--trials", "1",
-           "--workdir", str(tmp_path)]  # fmt: skip
-    first = subprocess.run(cmd, capture_output=True, text=True, timeout=3600)
-    assert first.returncode == 0, first.stdout[-3000:] + first.stderr[-3000:]
+    _quick_grasp("table5", tmp_path)
     out = json.loads((tmp_path / "table5_quick.json").read_text())
     assert set(out["success_rate"]["grasp"]) == {"no_inversion", "no_interactions", "no_iaaformer", "cia"}
     logs = sorted((tmp_path / "grasp" / "baselines").glob("*_plan_executions.jsonl"))
     assert [p.name for p in logs] == ["cia_plan_executions.jsonl", "no_iaaformer_plan_executions.jsonl",
                                       "no_inversion_plan_executions.jsonl"]  # fmt: skip
     before = [p.read_bytes() for p in logs]
-    again = subprocess.run(cmd, capture_output=True, text=True, timeout=3600)
-    assert again.returncode == 0, again.stdout[-3000:] + again.stderr[-3000:]
+    again = _quick_grasp("table5", tmp_path)
     # every finished trial is read from its log: same table, nothing executed or appended
     assert json.loads((tmp_path / "table5_quick.json").read_text())["success_rate"] == out["success_rate"]
     assert [p.read_bytes() for p in logs] == before
