@@ -28,7 +28,7 @@ import numpy as np
 
 from benchmarks import common
 from benchmarks.inversion import make_params
-from cia_jax.adapt.feasible import feasible_plans
+from cia_jax.adapt.feasible import feasible_plans_and_starts
 from cia_jax.adapt.reward import alignment_fitness, embed_batch
 from cia_jax.adapt.tscem import TSCEM
 from cia_jax.align.model import IAAConfig, init_params
@@ -57,19 +57,20 @@ def build(task: str, popsize: int, steps: int, substeps: int, quick: bool, rollo
 
     gen = jax.jit(jax.vmap(generate, in_axes=(None, 0)))
     dt = substeps * model.TIMESTEP
-    plans = lambda g, v: feasible_plans(gen(g, v), dt)  # what the host loop rolls out
+    # What the host loop rolls out: the feasible plans, each from its carried start joints.
+    plans = lambda g, v: feasible_plans_and_starts(gen(g, v), dt)
 
     def iteration(state, key):
         # Jitted pieces composed on the host (as `cia_jax.adapt.host` does): the rollout is
         # compiled once and shared with `rollout_only`; one sync at the end.
         k_ask, k_fit = jax.random.split(key)
         cand, kk, beta, state = strategy.ask(state, k_ask)
-        res = rollout(layouts, plans(gan, cand))
+        res = rollout(layouts, *plans(gan, cand))
         fit = alignment_fitness(iaa, res.priors, z_h, humans.mask, k_fit, iaa_cfg)
         return strategy.tell(state, kk, beta, fit), (fit, res.success)
 
     trajs0 = plans(gan, strategy.ask(state, jax.random.key(8))[0])
-    rollout_only = lambda: rollout(layouts, trajs0)
+    rollout_only = lambda: rollout(layouts, *trajs0)
     return iteration, rollout_only, state
 
 

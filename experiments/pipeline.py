@@ -136,8 +136,8 @@ def adapt_stage(cfg, learned, workdir: Path, args, on_trial=None) -> dict:
          f" on {jax.default_backend()}")  # fmt: skip
     batched = make_batched_simulator(cfg.task, cfg.traj_steps, cfg.substeps, kind)
 
-    def simulate(layouts, trajs):
-        res = batched(layouts, trajs)
+    def simulate(layouts, trajs, starts=None):
+        res = batched(layouts, trajs, starts)
         return res.priors, res.success
 
     log = ExecutionLog(workdir / "executions.jsonl")

@@ -317,7 +317,7 @@ def evaluate_makers(ctx: Context, makers: dict) -> list[dict]:
     method the row holds the success, `{name}_raw_unsafe` (the safety checks' reasons for the
     unfiltered trajectory, None when it would pass) and `{name}_rejected` (the reasons the
     filtered plan was refused, None when it was executed)."""
-    from cia_jax.adapt.feasible import feasible_plans
+    from cia_jax.adapt.feasible import feasible_plans_and_starts
     from cia_jax.hardware.base import SafetyError
     from cia_jax.hardware.sim_robot import SimRobot
     from cia_jax.tasks import robot_command
@@ -333,12 +333,12 @@ def evaluate_makers(ctx: Context, makers: dict) -> list[dict]:
                 raw = make(np.asarray(ctx.contact(layout)))
                 check = robot.validate(robot_command(cfg.task, raw))
                 rows[t][name + "_raw_unsafe"] = None if check.ok else "; ".join(check.reasons)[:300]
-                plan = np.asarray(feasible_plans(jnp.asarray(raw, jnp.float32)[None], dt)[0])
+                plan, start = (np.asarray(x[0]) for x in feasible_plans_and_starts(jnp.asarray(raw, jnp.float32)[None], dt))
                 rows[t][name + "_plan_shift_m"] = float(
                     np.linalg.norm(plan[:, :3] - raw[:, :3], axis=1).max()
                 )
                 try:
-                    ex = robot.execute(robot_command(cfg.task, plan), layout=layout)
+                    ex = robot.execute(robot_command(cfg.task, plan), layout=layout, start_q=start)
                     rows[t][name], rows[t][name + "_rejected"] = bool(ex.success), None
                 except SafetyError as e:
                     rows[t][name], rows[t][name + "_rejected"] = False, str(e)[:300]
@@ -411,8 +411,8 @@ def run_cia(ctx: Context, run: str = "cia") -> list[dict]:
         cls_fit = ctx.sources["cls"].fitness
     batched = make_batched_simulator(cfg.task, cfg.traj_steps, cfg.substeps)  # MJX on a GPU, C on a CPU
 
-    def simulate(layouts, trajs):
-        res = batched(layouts, trajs)
+    def simulate(layouts, trajs, starts=None):
+        res = batched(layouts, trajs, starts)
         return res.priors, res.success
 
     # "_plan": executions of feasible plans (a log of an older, unfiltered run is not replayed)

@@ -20,6 +20,11 @@ plan equals it to the IK tolerance. This is a departure from the paper, which se
 itself (DESIGN.md's host loop): recorded in the execution log as `trajectory` (the plan) next
 to `generated` (`G(v)`).
 
+The plan's start joints are chosen here once (`control.start_joints` on the generated path)
+and carried with the plan (`feasible_plan_and_start`): the rollouts and the adapters start
+from them instead of searching the branch again on the plan, where several branches can
+track equally well and a re-search could pick another one than the plan was built on.
+
 Pure and jittable: `feasible_plan(traj, dt)`; `feasible_plans` is its `vmap`.
 """
 
@@ -40,6 +45,14 @@ from cia_jax.sim import control, rollout
 SPEED_SCALE = 0.75
 
 
+def plan_start(traj: jax.Array, dt: float, speed_scale: float = SPEED_SCALE) -> jax.Array:
+    """`[6]` joints (radians) the plan of `traj [steps, >=6]` starts from: the start branch
+    (`control.start_joints`) at the plan's period `speed_scale * dt`."""
+    return control.start_joints(
+        jnp.asarray(traj, jnp.float32), rollout.ik_seeds(), speed_scale * dt
+    )
+
+
 def plan_joints(traj: jax.Array, dt: float, speed_scale: float = SPEED_SCALE) -> jax.Array:
     """`[steps, 6]` joint commands (radians) the controller gives for `traj [steps, >=6]`.
 
@@ -49,15 +62,33 @@ def plan_joints(traj: jax.Array, dt: float, speed_scale: float = SPEED_SCALE) ->
       speed_scale: fraction of `rm65.JOINT_SPEED_MAX` allowed.
     """
     traj = jnp.asarray(traj, jnp.float32)
-    q0 = control.start_joints(traj, rollout.ik_seeds(), speed_scale * dt)
-    return control.track(q0, traj, speed_scale * dt)
+    return control.track(plan_start(traj, dt, speed_scale), traj, speed_scale * dt)
+
+
+def feasible_plan_and_start(
+    traj: jax.Array, dt: float, speed_scale: float = SPEED_SCALE
+) -> tuple[jax.Array, jax.Array]:
+    """`(plan [steps, 7], start [6])`: the tcp poses of `plan_joints` with the gripper column of
+    `traj`, and the joints of the plan's first row (`plan_joints(...)[0]`, an exact IK
+    solution of `plan[0]`). The start travels with the plan to the rollouts and the adapters,
+    so everything that executes the plan starts on the branch the plan was built on."""
+    qs = plan_joints(traj, dt, speed_scale)
+    poses = jax.vmap(control.tcp_pose7)(qs)
+    plan = jnp.concatenate([poses, jnp.asarray(traj, jnp.float32)[:, 6:7]], axis=1)
+    return plan, qs[0]
 
 
 def feasible_plan(traj: jax.Array, dt: float, speed_scale: float = SPEED_SCALE) -> jax.Array:
     """`[steps, 7]` plan: the tcp poses of `plan_joints` and the gripper column of `traj`."""
-    qs = plan_joints(traj, dt, speed_scale)
-    poses = jax.vmap(control.tcp_pose7)(qs)
-    return jnp.concatenate([poses, jnp.asarray(traj, jnp.float32)[:, 6:7]], axis=1)
+    return feasible_plan_and_start(traj, dt, speed_scale)[0]
+
+
+@functools.partial(jax.jit, static_argnames=("dt", "speed_scale"))
+def feasible_plans_and_starts(
+    trajs: jax.Array, dt: float, speed_scale: float = SPEED_SCALE
+) -> tuple[jax.Array, jax.Array]:
+    """Batched `feasible_plan_and_start`: `[B, steps, 7] -> ([B, steps, 7], [B, 6])` (jitted)."""
+    return jax.vmap(lambda t: feasible_plan_and_start(t, dt, speed_scale))(trajs)
 
 
 @functools.partial(jax.jit, static_argnames=("dt", "speed_scale"))
@@ -66,4 +97,12 @@ def feasible_plans(trajs: jax.Array, dt: float, speed_scale: float = SPEED_SCALE
     return jax.vmap(lambda t: feasible_plan(t, dt, speed_scale))(trajs)
 
 
-__all__ = ["SPEED_SCALE", "plan_joints", "feasible_plan", "feasible_plans"]
+__all__ = [
+    "SPEED_SCALE",
+    "plan_start",
+    "plan_joints",
+    "feasible_plan",
+    "feasible_plan_and_start",
+    "feasible_plans",
+    "feasible_plans_and_starts",
+]

@@ -41,7 +41,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from cia_jax.adapt.feasible import feasible_plans
+from cia_jax.adapt.feasible import feasible_plans_and_starts
 from cia_jax.adapt.log import ExecutionLog
 from cia_jax.adapt.reward import alignment_fitness
 from cia_jax.adapt.tscem import TSCEM
@@ -99,7 +99,8 @@ class TrialRunner:
       task: task name.
       learned: the learning phase's outputs.
       cfg: `AdaptConfig`.
-      simulate: `fn(layouts [B], trajs [B, steps, 7]) -> (Priors [B, T], success [B])`, the
+      simulate: `fn(layouts [B], trajs [B, steps, 7], starts [B, 6] | None) -> (Priors [B, T],
+        success [B])` (`starts`: the plans' carried start joints), the
         batched MJX rollout on the host's belief of the scene.
       adapter: an `Adapter` (`execute(traj, layout=...) -> Execution`).
       contact_target: `fn(layout) -> [3]` tool position at contact (the inversion's target).
@@ -134,12 +135,16 @@ class TrialRunner:
         self._gen = jax.jit(jax.vmap(lambda v: generate(learned.gan_params, v)))
 
     # -- pieces -------------------------------------------------------------------------
-    def plans(self, latents: jax.Array) -> tuple[jax.Array, jax.Array]:
-        """`(generated [B, steps, 7], to_execute [B, steps, 7])` for latents `[B, 8]`."""
+    def plans(self, latents: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array | None]:
+        """`(generated [B, steps, 7], to_execute [B, steps, 7], starts [B, 6] | None)` for
+        latents `[B, 8]`: with `plan_dt`, the feasible plans and the joints each starts from
+        (chosen once here, carried to the rollouts and the adapter); else `G(v)` itself, and
+        the start branch is left to whoever executes it."""
         gen = self._gen(latents)
         if self.plan_dt is None:
-            return gen, gen
-        return gen, feasible_plans(gen, self.plan_dt)
+            return gen, gen, None
+        plans, starts = feasible_plans_and_starts(gen, self.plan_dt)
+        return gen, plans, starts
 
     def fitness(self, robot: Priors, key: jax.Array) -> np.ndarray:
         """Alignment fitness `[B]` of a padded batch of robot priors (rotations unwrapped in
@@ -151,8 +156,10 @@ class TrialRunner:
         f = alignment_fitness(lr.iaa_params, robot, lr.z_human, lr.mask_human, key, lr.iaa_config, self.cfg.n_demos)
         return np.asarray(f)
 
-    def execute(self, rec_id: str, kind: str, traj: np.ndarray, layout, key, extra: dict) -> dict:
-        """Executes (or reads back) one trajectory; returns its log record."""
+    def execute(self, rec_id: str, kind: str, traj: np.ndarray, layout, key, extra: dict,
+                start_q=None) -> dict:  # fmt: skip
+        """Executes (or reads back) one trajectory, the arm starting at `start_q [6]` (the
+        plan's carried start; None: the adapter's own start branch); returns its log record."""
         rec = self.log.get(rec_id)
         if rec is not None:
             return rec
@@ -160,8 +167,12 @@ class TrialRunner:
         record = {"id": rec_id, "kind": kind, "trajectory": np.asarray(traj).round(5), **extra}
         if "generated" in record:
             record["generated"] = np.asarray(record["generated"]).round(5)
+        if start_q is not None:
+            start_q = np.asarray(start_q, np.float32)
+            record["start_q"] = start_q.round(6)
         try:
-            ex = self.adapter.execute(robot_command(self.task, np.asarray(traj)), layout=layout)
+            ex = self.adapter.execute(robot_command(self.task, np.asarray(traj)), layout=layout,
+                                      start_q=start_q)  # fmt: skip
         except SafetyError as e:
             record.update(rejected=str(e), reward=None, success=False, priors=None, seconds=time.time() - t0)
             return self.log.append(record)
@@ -193,13 +204,13 @@ class TrialRunner:
         if done is not None:
             self.progress(f"  trial {trial}: every execution is in the log; read back, nothing simulated or executed")
             return {**out, **done}
-        gen0, plan0 = (np.asarray(x[0]) for x in self.plans(v_init[None]))
+        gen0, plan0, start0 = (None if x is None else np.asarray(x[0]) for x in self.plans(v_init[None]))
         # One reward per trial: the same randomly chosen human demonstrations score every
         # execution and every simulated candidate of this trial, so rewards of different
         # iterations (and of G(v_init)) are comparable and "best so far" means something.
         k_rew = jax.random.fold_in(k_cem, 0)
         rec = self.execute(f"t{trial:03d}/init", "policy", plan0, layout, k_rew,
-                           {"trial": trial, "iteration": 0, **self._generated(gen0)})  # fmt: skip
+                           {"trial": trial, "iteration": 0, **self._generated(gen0)}, start0)  # fmt: skip
         out["no_iteration"] = bool(rec["success"])
         state = self.strategy.init(lr.directions, v_init)
         if rec["reward"] is not None:  # G(v_init) (beta = 0) is the best so far until beaten
@@ -209,18 +220,18 @@ class TrialRunner:
         # wrist singularity that is enough to send the safety checks' IK onto another branch
         # (seen: a plan that had just run was refused as the policy).
         reward0 = -np.inf if rec["reward"] is None else float(rec["reward"])
-        best_ex = {"reward": reward0, "traj": plan0, "gen": gen0, "k": 0, "beta": 0.0}
+        best_ex = {"reward": reward0, "traj": plan0, "gen": gen0, "start": start0, "k": 0, "beta": 0.0}
         for it in range(1, cfg.iterations + 1):
             k_it = jax.random.fold_in(k_cem, it)
             k_ask = jax.random.fold_in(k_it, 1)
             latents, kk, beta, state = self.strategy.ask(state, k_ask)
-            gens, trajs = self.plans(latents)
+            gens, trajs, starts = self.plans(latents)
             layouts = jax.tree.map(lambda x: jnp.broadcast_to(x, (cfg.population, *jnp.shape(x))), layout)
-            robot, sim_success = self.simulate(layouts, robot_command(self.task, trajs))
+            robot, sim_success = self.simulate(layouts, robot_command(self.task, trajs), starts)
             sim_fit = self.fitness(robot, k_rew)
             sim_success = np.asarray(sim_success)
             ranked = np.argsort(-np.nan_to_num(sim_fit, nan=-np.inf))
-            order = self.select_safe(trial, it, ranked, trajs)
+            order = self.select_safe(trial, it, ranked, trajs, starts)
             fits = []
             if not order:  # nothing safe to try: keep the distribution, policy = best so far
                 self.progress(f"  trial {trial} iter {it}: no candidate passed the safety checks")
@@ -228,11 +239,11 @@ class TrialRunner:
                 r = self.execute(f"t{trial:03d}/i{it}/e{j:03d}", "candidate", np.asarray(trajs[c]), layout, k_rew,
                                  {"trial": trial, "iteration": it, "k": int(kk[c]), "beta": float(beta[c]),
                                   "sim_reward": float(sim_fit[c]), "sim_success": bool(sim_success[c]),
-                                  **self._generated(gens[c])})  # fmt: skip
+                                  **self._generated(gens[c])}, _row(starts, c))  # fmt: skip
                 fits.append(-np.inf if r["reward"] is None else r["reward"])
                 if fits[-1] > best_ex["reward"]:
                     best_ex = {"reward": fits[-1], "traj": np.asarray(trajs[c]), "gen": np.asarray(gens[c]),
-                            "k": int(kk[c]), "beta": float(beta[c])}  # fmt: skip
+                               "start": _row(starts, c), "k": int(kk[c]), "beta": float(beta[c])}  # fmt: skip
             kk_e = jnp.asarray([int(kk[c]) for c in order])
             beta_e = jnp.asarray([float(beta[c]) for c in order])
             if order:
@@ -244,7 +255,7 @@ class TrialRunner:
             k_pol, b_pol, genp, trajp = best_ex["k"], best_ex["beta"], best_ex["gen"], best_ex["traj"]
             rec = self.execute(f"t{trial:03d}/i{it}/policy", "policy", trajp, layout, k_rew,
                                {"trial": trial, "iteration": it, "k": k_pol, "beta": b_pol,
-                                **self._generated(genp)})  # fmt: skip
+                                **self._generated(genp)}, best_ex["start"])  # fmt: skip
             out[f"iteration_{it}"] = bool(rec["success"])
             out[f"executed_{it}"] = len(order)
             best = max(fits) if fits else float("nan")
@@ -271,15 +282,17 @@ class TrialRunner:
             row[f"executed_{it}"] = n
         return row
 
-    def select_safe(self, trial: int, it: int, ranked: np.ndarray, trajs) -> list[int]:
-        """The best-ranked candidates that pass the adapter's safety checks, at most
-        `executions` of them (candidates that would be rejected are never sent)."""
+    def select_safe(self, trial: int, it: int, ranked: np.ndarray, trajs, starts=None) -> list[int]:
+        """The best-ranked candidates that pass the adapter's safety checks (from their carried
+        start joints `starts [B, 6]`), at most `executions` of them (candidates that would be
+        rejected are never sent)."""
         rec = self.log.get(f"t{trial:03d}/i{it}/e000")
         chosen, skipped = [], 0
         for c in ranked:
             if len(chosen) == self.cfg.executions:
                 break
-            if self.adapter.validate(robot_command(self.task, np.asarray(trajs[c]))).ok:
+            q0 = _row(starts, c)
+            if self.adapter.validate(robot_command(self.task, np.asarray(trajs[c])), start_q=q0).ok:
                 chosen.append(int(c))
             else:
                 skipped += 1
@@ -293,3 +306,8 @@ class TrialRunner:
 
     def row_names(self) -> list[str]:
         return ["no_iteration"] + [f"iteration_{i}" for i in range(1, self.cfg.iterations + 1)]
+
+
+def _row(batch, i: int):
+    """Row `i` of an optional batch (`starts [B, 6]` or None) as numpy, or None."""
+    return None if batch is None else np.asarray(batch[i])

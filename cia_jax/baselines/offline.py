@@ -98,13 +98,14 @@ def collect(task: str, gan, directions, cfg: DatasetConfig, substeps: int, conta
         layout = scenes.sample_layout(task, k_lay)
         target = np.asarray(contact_target(layout), np.float32)
         batch = gen(candidate_latents(gan, directions, target, k_lat, cfg.per_layout, cfg))
+        starts = [None] * len(batch)
         if plan_dt is not None:
-            from cia_jax.adapt.feasible import feasible_plans
+            from cia_jax.adapt.feasible import feasible_plans_and_starts
 
-            batch = feasible_plans(batch, plan_dt)
+            batch, starts = feasible_plans_and_starts(batch, plan_dt)
         batch = np.asarray(batch)
-        for tr in batch:
-            res = rollout_c(task, layout, robot_command(task, tr), substeps)
+        for tr, q0 in zip(batch, starts, strict=True):
+            res = rollout_c(task, layout, robot_command(task, tr), substeps, q0=q0)
             trajs.append(tr)
             contacts.append(target)
             priors.append(res.priors)

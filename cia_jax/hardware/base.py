@@ -73,16 +73,36 @@ class Adapter(Protocol):
         """Opens the link to the robot (idempotent)."""
         ...
 
-    def validate(self, traj: jax.Array | np.ndarray) -> SafetyReport:
-        """Runs the shared safety checks on `traj [steps, 7]`; moves nothing."""
+    def validate(
+        self,
+        traj: jax.Array | np.ndarray,
+        confidence: float | None = None,
+        start_q: np.ndarray | None = None,
+    ) -> SafetyReport:
+        """Runs the shared safety checks on `traj [steps, 7]`; moves nothing.
+
+        Args:
+          traj: `[steps, 7]` anchor-frame trajectory (metres, axis-angle, gripper in [0, 1]).
+          confidence: the plan's success confidence (Eq. confidence); None skips that check.
+          start_q: `[6]` joints (radians) the plan was built from
+            (`cia_jax.adapt.feasible.feasible_plan_and_start`); must solve `traj[0]`. None:
+            the adapter finds the start branch itself (`cia_jax.hardware.safety.start_branch`).
+        """
         ...
 
-    def execute(self, traj: jax.Array | np.ndarray, layout: Any = None) -> Execution:
+    def execute(
+        self,
+        traj: jax.Array | np.ndarray,
+        layout: Any = None,
+        confidence: float | None = None,
+        start_q: np.ndarray | None = None,
+    ) -> Execution:
         """Validates, then executes `traj [steps, 7]`; raises `SafetyError` if refused or faulted.
 
         Args:
           traj: `[steps, 7]` anchor-frame trajectory (metres, axis-angle, gripper in [0, 1]).
           layout: the task layout (object position etc.) where the adapter needs it.
+          confidence, start_q: as in `validate`.
         """
         ...
 

@@ -10,9 +10,10 @@ offset `t` of `rm65`.
 Execution of one trajectory (`execute`):
 1. resample to the controller period when `traj_dt` differs (linear position, geodesic
    rotation, nearest gripper), then the shared safety checks (`safety.check_trajectory`) with
-   the IK started on the trajectory's start branch (`safety.start_branch`: the IK solution of
-   frame 0 the controller can follow the whole trajectory from, ties to the one nearest the
-   arm's current joints); a refused trajectory sends nothing;
+   the IK started from the plan's carried start joints (`start_q`, checked to solve frame 0)
+   or, without them, the trajectory's start branch (`safety.start_branch`: the IK solution of
+   frame 0 the controller can follow the whole trajectory from, by the planner's rule with
+   the arm's current joints as the first seed); a refused trajectory sends nothing;
 2. hand to the first gripper state (`rm_set_hand_angle`; skipped in dry run, where only the
    arm is simulated by the controller), then a planned joint move to that solution of frame
    0 (`rm_movej`, blocking, bounded);
@@ -50,7 +51,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from cia_jax.hardware.base import AdapterBase, Execution, SafetyError, SafetyReport
-from cia_jax.hardware.safety import SafetyConfig, check_trajectory, start_branch, well_formed
+from cia_jax.hardware.safety import SafetyConfig, check_trajectory, resolve_start, well_formed
 from cia_jax.priors.format import Priors
 from cia_jax.sim import camera, rm65
 
@@ -167,7 +168,7 @@ class RealmanRM65(AdapterBase):
         the hand alone; otherwise real mode (1).
       period_s: streaming period, seconds (older controllers manage about 20 ms).
       traj_dt: seconds between frames of the trajectories given to `execute` (None: period_s).
-      safety: limits (its `dt` and `start_q` are replaced by `period_s` and the current joints).
+      safety: limits (its `dt` and `start_q` are replaced by `period_s` and the trajectory's start).
       follow: `rm_movep_canfd` high-follow (needs period_s <= 10 ms).
       timeout_ms: SDK reply timeout (global to the SDK).
       thread_mode: "single" (bounded blocking calls; default), "dual" or "triple".
@@ -284,33 +285,48 @@ class RealmanRM65(AdapterBase):
                 traj = resample(traj, self.traj_dt, self.period_s)
         return traj
 
-    def validate(self, traj, confidence: float | None = None) -> SafetyReport:
-        """Safety checks at the controller period, from the start branch of the trajectory
+    def validate(self, traj, confidence: float | None = None, start_q=None) -> SafetyReport:
+        """Safety checks at the controller period, from the trajectory's start: `start_q`, the
+        joints the plan was built from (`adapt.feasible.feasible_plan_and_start`; checked to be
+        an IK solution of frame 0 within the limits), or without it the start branch
         (`safety.start_branch`: the IK solution of frame 0 the controller can follow the whole
-        trajectory from, ties to the one nearest the current joints); the approach `rm_movej`
-        goes there."""
-        return self._validate_prepared(self._prepare(traj), confidence)
+        trajectory from, by the same rule as the planner and the simulated robot, the current
+        joints first among the seeds); the approach `rm_movej` goes there."""
+        return self._validate_prepared(self._prepare(traj), confidence, start_q)
 
-    def _validate_prepared(self, traj: np.ndarray, confidence: float | None) -> SafetyReport:
-        current = self.current_joints() if self._arm is not None else self.safety.start_q
-        start = current
+    def _validate_prepared(
+        self, traj: np.ndarray, confidence: float | None, start_q=None
+    ) -> SafetyReport:
+        # Connected, the arm's state is read first (a controller that does not answer refuses
+        # the plan before any planning); without a carried start its joints are the first seed
+        # of the start-branch search, and the report says how far the approach `rm_movej`
+        # travels from them to the start.
+        current = self.current_joints() if self._arm is not None else None
+        start, why = self.safety.start_q, None
         if well_formed(traj):
-            start = start_branch(traj, self.period_s, current)
+            start, why = resolve_start(traj, self.period_s, start_q, current)
         cfg = dataclasses.replace(self.safety, dt=self.period_s, start_q=tuple(map(float, start)))
-        return check_trajectory(traj, cfg, confidence)
+        report = check_trajectory(traj, cfg, confidence)
+        if current is not None and report.joints.shape[0]:
+            report.info["approach_max_joint_rad"] = float(np.abs(report.joints[0] - current).max())
+        if why is not None:
+            report = SafetyReport(False, [why, *report.reasons], report.joints, report.info)
+        return report
 
     def _hand(self, closed: bool) -> None:
         if not self.dry_run:
             angles = self.hand_closed if closed else self.hand_open
             self._check(self._arm.rm_set_hand_angle(angles, False, 1), "rm_set_hand_angle")
 
-    def execute(self, traj, layout=None, confidence: float | None = None) -> Execution:
+    def execute(
+        self, traj, layout=None, confidence: float | None = None, start_q=None
+    ) -> Execution:
         """Validates, then streams `traj [steps, 7]`; see the module docstring for the sequence."""
         if self._arm is None:
             raise SafetyError("RealmanRM65: not connected (call connect() or use `with`)")
         t_validate = time.perf_counter()
         traj = self._prepare(traj)
-        report = self._validate_prepared(traj, confidence)
+        report = self._validate_prepared(traj, confidence, start_q)
         t_validate = time.perf_counter() - t_validate
         if not report.ok:
             log.warning("RealmanRM65: trajectory refused: %s", "; ".join(report.reasons))

@@ -10,8 +10,9 @@ position (metres), tcp rotation as axis-angle (radians), gripper command in [0, 
 3. gripper within [0, 1];
 4. success confidence (Eq. confidence) at or above the threshold (0.99), when given;
 5. IK feasibility within joint limits: damped least squares on `rm65.tcp_pose_in_origin`,
-   position and orientation, warm-started frame to frame from a start joint configuration
-   (the robot's current joints on hardware); residual below 5 mm and 3 deg at every frame;
+   position and orientation, warm-started frame to frame from the trajectory's start joints
+   (the plan's carried start, `resolve_start`, or its start branch); residual below 5 mm and
+   3 deg at every frame;
 6. joint speed `|dq| / dt` within the vendor maxima `rm65.JOINT_SPEED_MAX`;
 7. frame-to-frame joint change within `rm65.PASS_THROUGH_MAX_STEP` (10 deg), beyond which the
    controller's pass-through mode does not respond.
@@ -83,7 +84,8 @@ class SafetyConfig:
     Attributes:
       dt: seconds between trajectory frames (the adapter's streaming period).
       workspace_low, workspace_high: tcp box in the anchor frame, metres.
-      start_q: `[6]` joints (radians) the IK warm-starts from; on hardware, the current joints.
+      start_q: `[6]` joints (radians) the IK warm-starts from: the adapters set the
+        trajectory's start (`resolve_start`).
       pos_tol: IK position residual bound, metres (5 mm).
       rot_tol: IK orientation residual bound, radians (3 deg).
       joint_limit: `[6]` symmetric joint limits, radians.
@@ -204,18 +206,57 @@ def well_formed(traj: np.ndarray) -> bool:
 
 
 @functools.partial(jax.jit, static_argnames="dt")
-def _start_branch(traj: jax.Array, dt: float, current: jax.Array) -> jax.Array:
-    seeds = jnp.concatenate([current[None], rollout.ik_seeds()])
-    return control.start_joints(traj, seeds, dt, prefer=current)
+def _start_branch(traj: jax.Array, dt: float, first: jax.Array | None) -> jax.Array:
+    seeds = rollout.ik_seeds()
+    if first is not None:
+        seeds = jnp.concatenate([first[None], seeds])
+    return control.start_joints(traj, seeds, dt)
 
 
 def start_branch(traj, dt: float, current=None) -> np.ndarray:
-    """`[6]` joints (radians) an adapter starts `traj [steps, 7]` (rows `dt` s apart) from: the
-    IK branch of frame 0 from which the controller follows the trajectory best
-    (`cia_jax.sim.control.start_joints`), over the rollouts' fixed seeds plus `current` (the
-    arm's present joints; ties go to the branch nearest them). None: `DEFAULT_START_Q`."""
-    cur = np.asarray(DEFAULT_START_Q if current is None else current, np.float32)
-    return np.asarray(_start_branch(jnp.asarray(traj, jnp.float32), float(dt), jnp.asarray(cur)))
+    """`[6]` joints (radians) an adapter starts `traj [steps, 7]` (rows `dt` s apart) from when
+    no start comes with it: the IK branch of frame 0 from which the controller follows the
+    trajectory best (`cia_jax.sim.control.start_joints` over the rollouts' fixed seeds, ties
+    to the first seed in their fixed order). A real arm passes its `current [6]` joints, which
+    then come first in that order: among equally good branches it stays on the one it stands
+    on instead of swinging to a twin (an order, not a distance, so rounding cannot flip it)."""
+    first = None if current is None else jnp.asarray(current, jnp.float32)
+    return np.asarray(_start_branch(jnp.asarray(traj, jnp.float32), float(dt), first))
+
+
+# A carried start must be an IK solution of frame 0 to this tolerance (metres, radians): the
+# planner's start is exact to float32 (~1e-6), so anything looser is another trajectory's.
+START_POS_TOL = 1e-3
+START_ROT_TOL = 0.01
+
+
+def resolve_start(traj, dt: float, start_q=None, current=None) -> tuple[np.ndarray, str | None]:
+    """`(start joints [6], reason)` for a well-formed `traj [steps, 7]`.
+
+    With `start_q` (the joints the plan was built from, `adapt.feasible.feasible_plan_and_start`)
+    the start is those joints, after checking that they are finite, inside the joint limits
+    and an IK solution of `traj[0]` (`START_POS_TOL`, `START_ROT_TOL`); `reason` names the
+    first check that fails (None when all pass). Without it, `start_branch(traj, dt, current)`.
+    """
+    if start_q is None:
+        return start_branch(traj, dt, current), None
+    q = np.asarray(start_q, np.float64)
+    if q.shape != (6,) or not np.all(np.isfinite(q)):
+        return np.zeros(6), f"start_q must be 6 finite joint angles, got shape {list(q.shape)}"
+    over = np.abs(q) > np.asarray(rm65.JOINT_LIMIT)
+    if over.any():
+        j = int(np.argmax(over))
+        return q, (
+            f"start_q joint {j + 1} = {q[j] / DEG:.1f} deg outside the limit "
+            f"{rm65.JOINT_LIMIT[j] / DEG:.0f} deg"
+        )
+    pe, re = (float(x) for x in control.start_mismatch(jnp.asarray(q), jnp.asarray(traj[0])))
+    if pe > START_POS_TOL or re > START_ROT_TOL:
+        return q, (
+            f"start_q is not an IK solution of frame 0: {pe * 1e3:.1f} mm, {re / DEG:.2f} deg off "
+            f"(tolerance {START_POS_TOL * 1e3:.0f} mm, {START_ROT_TOL / DEG:.2f} deg)"
+        )
+    return q, None
 
 
 def check_trajectory(

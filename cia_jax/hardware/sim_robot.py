@@ -29,9 +29,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from cia_jax.hardware.base import AdapterBase, Execution, SafetyError
+from cia_jax.hardware.base import AdapterBase, Execution, SafetyError, SafetyReport
 from cia_jax.hardware.realman import resample
-from cia_jax.hardware.safety import SafetyConfig, check_trajectory, well_formed
+from cia_jax.hardware.safety import SafetyConfig, check_trajectory, resolve_start, well_formed
 from cia_jax.priors.format import Priors
 from cia_jax.priors.kinematics import unwrap_axis_angle
 from cia_jax.sim import control, randomize, scenes
@@ -43,8 +43,9 @@ DR_FIELDS = ("pair_friction", "dof_damping", "actuator_gainprm", "actuator_biasp
 
 @functools.partial(jax.jit, static_argnames="dt")
 def _start_ik(traj: jax.Array, dt: float) -> jax.Array:
-    """`[6]` joints where the simulated arm starts for `traj [steps, 7]` (rows `dt` apart):
-    `rollout.initial_state`'s choice, the branch its controller follows the trajectory best."""
+    """`[6]` joints where the simulated arm starts for `traj [steps, 7]` (rows `dt` apart) when
+    no start comes with it: `rollout.initial_state`'s choice, the branch its controller follows
+    the trajectory best."""
     return control.start_joints(traj, ik_seeds(), dt)
 
 
@@ -87,20 +88,31 @@ class SimRobot(AdapterBase):
     def connect(self) -> None:
         scenes.mj_model(self.task)  # builds (and caches) the model
 
-    def validate(self, traj, confidence=None):
+    def validate(self, traj, confidence=None, start_q=None):
         """Shared safety checks on the trajectory as the real arm would stream it (resampled to
         the controller period `stream_period_s`, as `RealmanRM65` does), warm-started where the
-        simulated arm starts: the IK of the first frame on the branch the controller follows
-        the trajectory best (`cia_jax.sim.rollout.initial_state`, `control.start_joints`; the
-        home configuration alone, or the branch fitting frame 0 best, can be one from which the
-        arm cannot follow the rest)."""
+        simulated arm starts: `start_q`, the joints the plan was built from
+        (`adapt.feasible.feasible_plan_and_start`, checked to be an IK solution of frame 0), or
+        without it the IK of the first frame on the branch the controller follows the
+        trajectory best (`control.start_joints`; the home configuration alone, or the branch
+        fitting frame 0 best, can be one from which the arm cannot follow the rest)."""
+        return self._checked(traj, confidence, start_q)[0]
+
+    def _checked(self, traj, confidence, start_q) -> tuple[SafetyReport, np.ndarray | None]:
         traj = np.asarray(traj, np.float64)
-        if not well_formed(traj):
-            return check_trajectory(traj, self.safety, confidence=confidence)  # names the problem
-        q0 = _start_ik(jnp.asarray(traj, jnp.float32), self.substeps * sim_model.TIMESTEP)
-        stream = resample(traj, self.substeps * sim_model.TIMESTEP, self.stream_period_s)
+        if not well_formed(traj):  # names the problem
+            return check_trajectory(traj, self.safety, confidence=confidence), None
+        dt = self.substeps * sim_model.TIMESTEP
+        if start_q is None:
+            q0, why = np.asarray(_start_ik(jnp.asarray(traj, jnp.float32), dt)), None
+        else:
+            q0, why = resolve_start(traj, dt, start_q)
+        stream = resample(traj, dt, self.stream_period_s)
         cfg = dataclasses.replace(self.safety, start_q=tuple(float(x) for x in np.asarray(q0)))
-        return check_trajectory(stream, cfg, confidence=confidence)
+        report = check_trajectory(stream, cfg, confidence=confidence)
+        if why is not None:
+            report = SafetyReport(False, [why, *report.reasons], report.joints, report.info)
+        return report, np.asarray(q0, np.float32)
 
     def true_scene(self, layout: scenes.Layout):
         """The perturbed scene: `(layout, mj_model, camera (shift [2], scale))`."""
@@ -121,11 +133,14 @@ class SimRobot(AdapterBase):
         scale = 1.0 + float(jax.random.uniform(k_sc, (), minval=-1.0, maxval=1.0)) * self.camera_scale
         return true, mj, (shift, scale)
 
-    def execute(self, traj, layout: scenes.Layout | None = None, confidence=None) -> Execution:
-        """Validates, then executes `traj [steps, 7]` in the perturbed scene of `layout`."""
+    def execute(
+        self, traj, layout: scenes.Layout | None = None, confidence=None, start_q=None
+    ) -> Execution:
+        """Validates, then executes `traj [steps, 7]` in the perturbed scene of `layout`, the
+        arm starting at `start_q` (see `validate`)."""
         if layout is None:
             raise ValueError("SimRobot.execute: layout is required (the scene to simulate)")
-        report = self.validate(traj, confidence)
+        report, q0 = self._checked(traj, confidence, start_q)
         if not report.ok:
             raise SafetyError(f"trajectory rejected before execution: {'; '.join(report.reasons)}")
         t0 = time.time()
@@ -135,7 +150,8 @@ class SimRobot(AdapterBase):
             k = jax.random.fold_in(_scene_key(layout, self.seed + 1), self.executions)
             delay = int(jax.random.randint(k, (), 0, self.max_delay_steps + 1))
         self.executions += 1
-        res = rollout_c(self.task, true, jnp.asarray(traj, jnp.float32), self.substeps, mj=mj, ctrl_delay=delay)
+        res = rollout_c(self.task, true, jnp.asarray(traj, jnp.float32), self.substeps, mj=mj,
+                        ctrl_delay=delay, q0=q0)  # fmt: skip
 
         def cam(x):
             return jnp.clip((x - 0.5) * scale + 0.5 + jnp.asarray(shift, x.dtype), 0.0, 1.0)

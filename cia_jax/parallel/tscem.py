@@ -35,11 +35,13 @@ from flax import struct
 from jax.sharding import Mesh
 from jax.sharding import PartitionSpec as P
 
+from cia_jax.adapt.feasible import feasible_plan_and_start
 from cia_jax.adapt.reward import alignment_fitness
 from cia_jax.adapt.tscem import TSCEM, TSCEMState
 from cia_jax.align.model import IAAConfig
 from cia_jax.parallel.mesh import check_divisible, mesh_axis, replicated
 from cia_jax.priors.kinematics import unwrap_axis_angle
+from cia_jax.sim import model as sim_model
 from cia_jax.sim import scenes
 from cia_jax.sim.rollout import rollout
 from cia_jax.tasks import robot_command
@@ -206,7 +208,9 @@ def make_mjx_evaluate(
 ) -> EvaluateFn:
     """`evaluate_fn(aux: MJXAux, latents [B, 8], key) -> fitness [B]` of the adaptation loop.
 
-    Composes, per candidate latent: TrajGAN `generate` (`[steps, 7]`), `robot_command`, the MJX
+    Composes, per candidate latent: TrajGAN `generate` (`[steps, 7]`), its feasible plan and
+    start joints (`cia_jax.adapt.feasible.feasible_plan_and_start` at the control period
+    `substeps * model.TIMESTEP`, exactly what the host loop plans), `robot_command`, the MJX
     rollout (`cia_jax.sim.rollout.rollout`, the function `make_batched_rollout` vmaps) in
     `aux.layout` with `substeps` physics steps per row, rotations unwrapped in time (as
     `cia_jax.adapt.host.TrialRunner.fitness` does) and the alignment reward
@@ -215,11 +219,15 @@ def make_mjx_evaluate(
     the compiled iteration).
     """
     m = scenes.mjx_model(scenes.check_task(task))
+    dt = substeps * sim_model.TIMESTEP
 
     def evaluate(aux: MJXAux, latents: jax.Array, key: jax.Array) -> jax.Array:
-        trajs = jax.vmap(generate, in_axes=(None, 0))(aux.gan, latents)
+        gens = jax.vmap(generate, in_axes=(None, 0))(aux.gan, latents)
+        trajs, starts = jax.vmap(lambda g: feasible_plan_and_start(g, dt))(gens)
         trajs = robot_command(task, trajs)
-        res = jax.vmap(lambda tr: rollout(task, m, aux.layout, tr, substeps))(trajs)
+        res = jax.vmap(lambda tr, q0: rollout(task, m, aux.layout, tr, substeps, q0=q0))(
+            trajs, starts
+        )
         robot = res.priors.replace(wrist_rot=jax.vmap(unwrap_axis_angle)(res.priors.wrist_rot))
         return alignment_fitness(
             aux.iaa_params, robot, aux.z_human, aux.mask_human, key, iaa_config, n_demos

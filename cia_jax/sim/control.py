@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 
 from cia_jax.priors.kinematics import axis_angle_to_matrix, matrix_to_axis_angle
 from cia_jax.sim import rm65
@@ -113,6 +112,22 @@ def _pick(sols: jax.Array, cost: jax.Array, tie: jax.Array) -> jax.Array:
     return sols[jnp.argmin(jnp.where(cost < cost.min() + 1e-3, tie, jnp.inf))]
 
 
+# Start-branch ties: costs within this margin of the least (metres of mean tracking error) are
+# the same for the choice. Distinct branches of one pose often track a reachable trajectory
+# equally well (measured on a generated grasp: five branches within 4e-5 m of each other), and
+# any continuous tie-break between them (distance to the limits, to the current joints) is
+# decided by float32 rounding, which differs between CPUs and XLA builds. The margin is far
+# above that noise (~1e-6 m) and far below a branch that really tracks worse (>= 1 cm).
+START_TIE_MARGIN = 1e-3
+
+
+def first_within_margin(cost: jax.Array, margin: float = START_TIE_MARGIN) -> jax.Array:
+    """Index of the first entry of `cost [S]` within `margin` of its minimum: ties within
+    the margin go to the fixed order of the candidates (a rule float32 noise cannot flip
+    unless a cost sits exactly at the margin's edge)."""
+    return jnp.argmax(cost <= jnp.min(cost) + margin)
+
+
 def track(q0: jax.Array, traj: jax.Array, dt: float, iters: int = IK_ITERS) -> jax.Array:
     """`[T, 6]` joint commands of `ik_step` following `traj [T, >=6]` from `q0 [6]` (the
     controller's speed-limited path: row t's command after one period `dt` toward row t)."""
@@ -125,9 +140,7 @@ def track(q0: jax.Array, traj: jax.Array, dt: float, iters: int = IK_ITERS) -> j
     return jax.lax.scan(step, jnp.asarray(q0, jnp.float32), traj)[1]
 
 
-def start_joints(
-    traj: jax.Array, seeds: jax.Array, dt: float, iters: int = 80, prefer: jax.Array | None = None
-) -> jax.Array:
+def start_joints(traj: jax.Array, seeds: jax.Array, dt: float, iters: int = 80) -> jax.Array:
     """`[6]` start joints for `traj [T, >=6]`: the IK solution of its first row from which the
     speed-limited controller (`track` at period `dt`) follows the whole trajectory best.
 
@@ -136,10 +149,13 @@ def start_joints(
     rows later while another one follows every row (seen on generated grasps: 17 cm of
     tracking error on one branch, none on the other). Each seed's solution of frame 0 is
     tracked through the trajectory; the one with the least mean tracking error (position in
-    metres plus `ROT_WEIGHT` x rotation in radians) wins, ties within 1 mm going to the
-    solution farthest from the joint limits, or, given `prefer [6]` (a real arm's current
-    joints), to the one nearest it. A pure function of the trajectory: the planner, the MJX
-    and MuJoCo C rollouts and the simulated robot all start on the same branch.
+    metres plus `ROT_WEIGHT` x rotation in radians) wins. Ties within `START_TIE_MARGIN` go to
+    the first seed in the order of `seeds` (`first_within_margin`), never to a continuous
+    score, so the choice does not flip with float32 rounding.
+
+    This is the one place a start branch is chosen. The planner (`adapt.feasible`) chooses it
+    once per trajectory and carries it with the plan; the rollouts and the adapters start from
+    the carried joints and call this only for a trajectory that comes without them.
     """
     traj = jnp.asarray(traj, jnp.float32)
     sols = jax.vmap(lambda s: solve_ik(s, traj[0, :6], iters))(jnp.asarray(seeds, jnp.float32))
@@ -150,19 +166,17 @@ def start_joints(
         + ROT_WEIGHT * jnp.linalg.norm(err[..., 3:], axis=-1),
         axis=1,
     )
-    if prefer is None:
-        tie = -_limit_slack(sols)
-    else:
-        tie = jnp.linalg.norm(sols - jnp.asarray(prefer, jnp.float32), axis=1)
-    return _pick(sols, cost, tie)
+    return sols[first_within_margin(cost)]
+
+
+def start_mismatch(q0: jax.Array, row: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """`(position error m, rotation error rad)` of start joints `q0 [6]` against the first
+    trajectory row `row [>=6]`: how far a carried start is from being an IK solution of it."""
+    err = pose_error(jnp.asarray(q0, jnp.float32), jnp.asarray(row, jnp.float32)[:6])
+    return jnp.linalg.norm(err[:3]), jnp.linalg.norm(err[3:])
 
 
 def tcp_pose7(q: jax.Array) -> jax.Array:
     """`[6]` tcp pose (position, axis-angle) in the anchor frame for joints `q [6]`."""
     pos, rot, _ = tcp_pose_and_jacobian(q)
     return jnp.concatenate([pos, matrix_to_axis_angle(rot)])
-
-
-def numpy_tcp_pose(q: np.ndarray) -> np.ndarray:
-    """Host helper: `tcp_pose7` as numpy float64."""
-    return np.asarray(tcp_pose7(jnp.asarray(q, jnp.float32)), np.float64)

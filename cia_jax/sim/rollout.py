@@ -158,11 +158,22 @@ def _result(task, obs, q_cmd, layout, dt) -> RolloutResult:
     )
 
 
-def initial_state(task: str, m: mjx.Model, layout: scenes.Layout, traj: jax.Array, dt: float):
-    """`(model, qpos0, q_cmd0)` with the layout applied and the arm at the IK of `traj[0]` on
-    the branch the controller (period `dt`) follows `traj` best (`control.start_joints`)."""
+def initial_state(
+    task: str,
+    m: mjx.Model,
+    layout: scenes.Layout,
+    traj: jax.Array,
+    dt: float,
+    q0: jax.Array | None = None,
+):
+    """`(model, qpos0, q_cmd0)` with the layout applied and the arm at `q0 [6]`, the start
+    joints carried with a plan (`adapt.feasible.feasible_plan_and_start`), or, when None, the
+    IK of `traj[0]` on the branch the controller (period `dt`) follows `traj` best
+    (`control.start_joints`)."""
     m, qpos0 = scenes.apply_layout(task, m, layout)
-    q0 = control.start_joints(traj, ik_seeds(), dt)
+    if q0 is None:
+        q0 = control.start_joints(traj, ik_seeds(), dt)
+    q0 = jnp.asarray(q0, jnp.float32)
     qpos0 = qpos0.at[scenes.ids(task)["arm_qpos"]].set(q0)
     return m, qpos0, q0
 
@@ -186,6 +197,7 @@ def rollout(
     traj: jax.Array,
     substeps: int,
     dr_key: jax.Array | None = None,
+    q0: jax.Array | None = None,
 ) -> RolloutResult:
     """One MJX rollout of `traj [steps, 7]` in `layout` (pure; jit / vmap it).
 
@@ -196,9 +208,10 @@ def rollout(
       traj: `[steps, 7]` tcp position, axis-angle, gripper; anchor frame.
       substeps: physics steps per trajectory row (static).
       dr_key: optional PRNG key for `randomize.randomize` (domain randomisation).
+      q0: optional `[6]` start joints carried with the plan (else `control.start_joints`).
     """
     dt = substeps * model.TIMESTEP
-    m, qpos0, q0 = initial_state(task, m, layout, traj, dt)
+    m, qpos0, q0 = initial_state(task, m, layout, traj, dt, q0)
     if dr_key is not None:
         m = randomize.randomize(m, dr_key)
     ctrl0 = jnp.concatenate([q0, hand.hand_targets(traj[0, 6])])
@@ -225,22 +238,24 @@ def rollout(
 
 @functools.cache
 def make_rollout(task: str, steps: int, substeps: int, domain_rand: bool = False):
-    """Cached jitted `fn(layout, traj[, dr_key]) -> RolloutResult` for `traj [steps, 7]`."""
+    """Cached jitted `fn(layout, traj[, dr_key][, q0]) -> RolloutResult` for `traj [steps, 7]`
+    (`q0 [6]`: the plan's start joints; omitted, the start branch is searched)."""
     scenes.mj_model(scenes.check_task(task))
     m = scenes.mjx_model(task)
     if domain_rand:
-        return jax.jit(lambda lay, tr, key: rollout(task, m, lay, tr, substeps, key))
-    return jax.jit(lambda lay, tr: rollout(task, m, lay, tr, substeps))
+        return jax.jit(lambda lay, tr, key, q0=None: rollout(task, m, lay, tr, substeps, key, q0))
+    return jax.jit(lambda lay, tr, q0=None: rollout(task, m, lay, tr, substeps, q0=q0))
 
 
 @functools.cache
 def make_batched_rollout(task: str, steps: int, substeps: int, domain_rand: bool = False):
-    """Cached jitted `vmap` of `make_rollout`: layouts `[B]`, trajectories `[B, steps, 7]`."""
+    """Cached jitted `vmap` of `make_rollout`: layouts `[B]`, trajectories `[B, steps, 7]`,
+    optional start joints `[B, 6]` (last argument)."""
     m = scenes.mjx_model(scenes.check_task(task))
     if domain_rand:
-        f = lambda lay, tr, key: rollout(task, m, lay, tr, substeps, key)
+        f = lambda lay, tr, key, q0=None: rollout(task, m, lay, tr, substeps, key, q0)
         return jax.jit(jax.vmap(f))
-    return jax.jit(jax.vmap(lambda lay, tr: rollout(task, m, lay, tr, substeps)))
+    return jax.jit(jax.vmap(lambda lay, tr, q0=None: rollout(task, m, lay, tr, substeps, q0=q0)))
 
 
 # --- MuJoCo C twin -----------------------------------------------------------------------
@@ -249,7 +264,7 @@ def make_batched_rollout(task: str, steps: int, substeps: int, domain_rand: bool
 @functools.cache
 def _jitted(task: str, substeps: int):
     dt = substeps * model.TIMESTEP
-    init = jax.jit(lambda lay, tr: initial_state(task, scenes.mjx_model(task), lay, tr, dt))
+    init = jax.jit(lambda lay, tr, q0: initial_state(task, scenes.mjx_model(task), lay, tr, dt, q0))
     cmd = jax.jit(lambda q, row: commands(q, row, dt))
     obs = jax.jit(lambda gs, lay, v, q0, er: observe(task, gs, lay, v, q0, er))
     res = jax.jit(lambda o, qc, lay: _result(task, o, qc, lay, dt))
@@ -264,6 +279,7 @@ def rollout_c(
     mj: mujoco.MjModel | None = None,
     ctrl_delay: int = 0,
     on_period=None,
+    q0=None,
 ) -> RolloutResult:
     """The same rollout on `mujoco.mj_step` (float64 physics, float32 controller and observer).
 
@@ -273,10 +289,11 @@ def rollout_c(
         (the simulated robot passes a perturbed one).
       ctrl_delay: actuation delay in physics steps (controls reach the actuators this late).
       on_period: optional callback `(period, mujoco.MjData)` after each control period.
+      q0: optional `[6]` start joints carried with the plan (else `control.start_joints`).
     """
     init, cmd, obs_fn, res = _jitted(task, substeps)
     traj = jnp.asarray(traj, jnp.float32)
-    mx, qpos0, q_cmd = init(layout, traj)
+    mx, qpos0, q_cmd = init(layout, traj, None if q0 is None else jnp.asarray(q0, jnp.float32))
     if mj is None:
         mj = scenes.to_mj_model(task, mx)
     d = mujoco.MjData(mj)
@@ -307,7 +324,8 @@ def rollout_c(
 
 
 def make_batched_rollout_c(task: str, steps: int, substeps: int):
-    """`fn(layouts [B], trajs [B, steps, 7]) -> RolloutResult [B]` on MuJoCo C, one by one.
+    """`fn(layouts [B], trajs [B, steps, 7], q0s [B, 6] | None) -> RolloutResult [B]` on
+    MuJoCo C, one by one.
 
     The drop-in for `make_batched_rollout` on a machine without an accelerator: the same
     controller and observer (`rollout_c`), float64 physics, and on this project's 2-core CPU
@@ -317,7 +335,7 @@ def make_batched_rollout_c(task: str, steps: int, substeps: int):
     """
     scenes.check_task(task)
 
-    def batched(layouts, trajs):
+    def batched(layouts, trajs, q0s=None):
         trajs = np.asarray(trajs, np.float32)
         if trajs.ndim != 3 or trajs.shape[1:] != (steps, 7):
             raise ValueError(
@@ -327,7 +345,8 @@ def make_batched_rollout_c(task: str, steps: int, substeps: int):
         out = []
         for b in range(trajs.shape[0]):
             lay = jax.tree_util.tree_map(lambda x, b=b: x[b], layouts)
-            out.append(rollout_c(task, lay, trajs[b], substeps))
+            q0 = None if q0s is None else np.asarray(q0s[b], np.float32)
+            out.append(rollout_c(task, lay, trajs[b], substeps, q0=q0))
         return jax.tree_util.tree_map(lambda *x: jnp.stack(x), *out)
 
     return batched

@@ -85,3 +85,43 @@ def test_planner_rollout_and_sim_robot_start_on_the_same_branch():
     assert np.abs(d).max() < 0.02, np.degrees(d)
     rep = robot.validate(cmd)
     assert rep.ok, rep.reasons
+
+
+def test_start_branch_is_stable_under_float32_noise():
+    """Several branches of the fixture's first pose track it equally well (within 4e-5 m);
+    the choice among them goes to the first seed, so rounding-level changes of the trajectory
+    (what another CPU or XLA build does to it) give the same start joints. Measured with the
+    old rule (ties to the largest distance from the joint limits, which differed by one float32
+    ulp between branches): the noisy plans below started 4.6 or 6.3 rad away on another branch."""
+    seeds = rollout.ik_seeds()
+    start = jax.jit(lambda t: control.start_joints(t, seeds, DT))
+    plan = np.asarray(feasible.feasible_plans(jnp.asarray(GEN[None]), DT)[0])
+    rng = np.random.default_rng(0)
+    for traj in (GEN, plan):
+        q_ref = np.asarray(start(jnp.asarray(traj)))
+        for _ in range(6):
+            noisy = traj * (1.0 + rng.normal(size=traj.shape).astype(np.float32) * 4e-7)
+            assert not np.array_equal(noisy, traj)
+            q = np.asarray(start(jnp.asarray(noisy, np.float32)))
+            assert np.abs(q - q_ref).max() < 1e-3, np.degrees(q - q_ref)
+
+
+def test_the_plans_start_travels_with_it_and_is_checked():
+    """The planner's start joints are what the rollouts and the simulated robot start from, and
+    a start that does not solve frame 0 is refused by name before anything moves."""
+    plan, start = (np.asarray(x) for x in feasible.feasible_plan_and_start(jnp.asarray(GEN), DT))
+    np.testing.assert_allclose(start, np.asarray(feasible.plan_joints(jnp.asarray(GEN), DT))[0])
+    lay = scenes.sample_layout("grasp", jax.random.PRNGKey(0))
+    cmd = np.asarray(robot_command("grasp", plan))
+    _, qpos0, q_roll = rollout.initial_state(
+        "grasp", scenes.mjx_model("grasp"), lay, jnp.asarray(cmd), DT, jnp.asarray(start)
+    )
+    np.testing.assert_allclose(np.asarray(q_roll), start, atol=1e-6)
+    robot = SimRobot("grasp", substeps=20, perturb=False)
+    rep = robot.validate(cmd, start_q=start)
+    assert rep.ok, rep.reasons
+    np.testing.assert_allclose(rep.joints[0], start, atol=2e-3)
+    wrong = start.copy()
+    wrong[1] += 0.3
+    bad = robot.validate(cmd, start_q=wrong)
+    assert not bad.ok and "start_q is not an IK solution of frame 0" in bad.reasons[0], bad.reasons

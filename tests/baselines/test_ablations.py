@@ -34,10 +34,10 @@ class FakeRobot:
     def __init__(self):
         self.sent = []
 
-    def validate(self, traj, confidence=None):
+    def validate(self, traj, confidence=None, start_q=None):
         return SafetyReport(True, [], np.zeros((len(traj), 6)))
 
-    def execute(self, traj, layout=None):
+    def execute(self, traj, layout=None, confidence=None, start_q=None):
         self.sent.append(np.asarray(traj))
         return Execution(priors=_priors(traj), success=False, info={})
 
@@ -65,7 +65,7 @@ def _run(run, learned, tmp_path, fitness):
         calls.append(int(p.wrist_pos.shape[0]))
         return fitness(p)
 
-    simulate = lambda layouts, trajs: (_priors(trajs), jnp.zeros(trajs.shape[0], bool))
+    simulate = lambda layouts, trajs, starts=None: (_priors(trajs), jnp.zeros(trajs.shape[0], bool))
     runner = ablations.make_runner(run, "grasp", learned, CFG, simulate, robot, lambda lay: jnp.array([0.3, -0.2, 0.0]),
                                    ExecutionLog(tmp_path / f"{run}.jsonl"), lambda s: None,
                                    cls_fitness=fit if run == "no_iaaformer" else None)  # fmt: skip
@@ -109,7 +109,7 @@ def test_classifier_fitness_ranks_the_candidates(learned, tmp_path):
 class FirstFailsRobot(FakeRobot):
     """Its first execution fails and every later one succeeds (the row's booleans then differ)."""
 
-    def execute(self, traj, layout=None):
+    def execute(self, traj, layout=None, confidence=None, start_q=None):
         ex = super().execute(traj, layout)
         return Execution(priors=ex.priors, success=len(self.sent) > 1, info={})
 
@@ -118,7 +118,7 @@ def test_finished_trial_is_read_back_from_the_log_without_simulating(learned, tm
     score = lambda p: np.asarray(p.wrist_pos[:, -1, 0])
     sims = []
 
-    def simulate(layouts, trajs):
+    def simulate(layouts, trajs, starts=None):
         sims.append(trajs.shape[0])
         return _priors(trajs), jnp.zeros(trajs.shape[0], bool)
 
