@@ -44,7 +44,7 @@ import numpy as np
 
 from cia_jax.tasks import TASKS
 
-# Table I of ../shared/paper/cia-paper.tex (label table-cia), success rates out of 30 trials.
+# Table I of the CIA paper, success rates out of 30 trials.
 PAPER_TABLE_I = {
     "bc": {"grasp": 0.40, "open_drawer": 0.33, "open_fridge": 0.23, "wipe": 0.53, "close_drawer": 0.47, "close_fridge": 0.40},
     "cql_cls": {"grasp": 0.37, "open_drawer": 0.20, "open_fridge": 0.17, "wipe": 0.47, "close_drawer": 0.33, "close_fridge": 0.37},

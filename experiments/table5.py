@@ -26,7 +26,7 @@ import numpy as np
 from cia_jax.baselines import ablations
 from experiments import table1
 
-# Table V of ../shared/paper/cia-paper.tex (label table-ablation2), success rates (30 trials).
+# Table V of the CIA paper, success rates (30 trials).
 PAPER_TABLE_V = {
     "no_inversion": {"grasp": 0.27, "open_drawer": 0.17},
     "no_interactions": {"grasp": 0.43, "open_drawer": 0.37},

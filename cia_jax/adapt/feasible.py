@@ -17,7 +17,7 @@ streaming adapters do, which the margin `1 - speed_scale` covers for all but ext
 the safety checks still run on every plan), it is what the MJX rollout
 ranks and what the adapter receives, and where the generated path was already feasible the
 plan equals it to the IK tolerance. This is a departure from the paper, which sends `G(v)`
-itself (DESIGN.md's host loop): recorded in the execution log as `trajectory` (the plan) next
+itself (the paper's host loop, docs/design.md): recorded in the execution log as `trajectory` (the plan) next
 to `generated` (`G(v)`).
 
 The plan's start joints are chosen here once (`control.start_joints` on the generated path)

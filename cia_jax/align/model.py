@@ -16,7 +16,7 @@ returns the 128-d embedding `z_t` of the middle frame:
 5. Projection head: layer norm, then the `window` frame features are merged (flattened) and
    projected to `out_dim = 128`.
 
-Inputs are only what both a human video and a robot execution provide (DESIGN.md): wrist
+Inputs are only what both a human video and a robot execution provide (docs/design.md): wrist
 position and axis-angle rotation relative to the anchor, the wrist's 2D keypoint, contact,
 the object box (+ `object_feat` when `use_object_feat`); the per-frame wrist velocity is
 derived from the position. Robot priors (K = 1 keypoint) and human priors (K > 1) both work.

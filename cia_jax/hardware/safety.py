@@ -1,4 +1,4 @@
-"""Pre-motion safety checks shared by every adapter (see REALMAN.md, trusted control stacks).
+"""Pre-motion safety checks shared by every adapter (docs/hardware.md, "Safety checks").
 
 A trajectory `[steps, 7]` is in the anchor frame (robot origin: x forward, y left, z up): tcp
 position (metres), tcp rotation as axis-angle (radians), gripper command in [0, 1]; frames are

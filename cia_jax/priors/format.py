@@ -1,4 +1,4 @@
-"""The priors file format (DESIGN.md, "Priors file"): a `Priors` pytree, validation, I/O, padding.
+"""The priors file format (docs/design.md, "Priors format"): a `Priors` pytree, validation, I/O, padding.
 
 One `.npz` file holds the learnable priors of one video. Every contract violation is refused
 with a `PriorsError` whose message is one line naming the file, the key and what was wrong.

@@ -2,7 +2,7 @@
 
 The hand frame is the RM65 flange frame: `z` is the approach axis (palm and fingers extend
 along +z), the fingers curl toward `+x` (the palm normal), the thumb sits on the `+y` side.
-Six actuated DoF as on the Inspire RH56 hand, in the SDK's order (REALMAN.md): pinky, ring,
+Six actuated DoF as on the Inspire RH56 hand, in the SDK's order (docs/hardware.md): pinky, ring,
 middle, index, thumb bend, thumb rotation. The distal joints follow the proximal ones through
 joint equality constraints with the Inspire coupling ratios. The paper drives the hand with a
 1-D open/close command `g` in [0, 1] (`hand_targets`), mapped through a closing synergy: the

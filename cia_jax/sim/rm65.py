@@ -1,4 +1,4 @@
-"""RM65-B kinematics from the vendor's modified (Craig) DH table (DESIGN.md, "The RM65 model").
+"""RM65-B kinematics from the vendor's modified (Craig) DH table (docs/design.md, "Frames and units").
 
 Pure JAX; angles in radians, lengths in metres, poses in the `base_link` frame. The same
 constants build the MJCF (`cia_jax/sim/model.py`) and the hardware safety checks.
@@ -18,7 +18,7 @@ DH_ALPHA = np.array([0.0, 90.0, 0.0, 90.0, -90.0, 90.0]) * DEG
 DH_OFFSET = np.array([0.0, 90.0, 90.0, 0.0, 0.0, 0.0]) * DEG
 JOINT_LIMIT = np.array([178.0, 130.0, 135.0, 178.0, 128.0, 360.0]) * DEG  # symmetric +-
 JOINT_SPEED_MAX = np.array([180.0, 180.0, 225.0, 225.0, 225.0, 225.0]) * DEG  # rad/s
-PASS_THROUGH_MAX_STEP = 10.0 * DEG  # max joint change between streamed frames (REALMAN.md)
+PASS_THROUGH_MAX_STEP = 10.0 * DEG  # max joint change between streamed frames (docs/hardware.md)
 
 
 def _rot_x(a):
