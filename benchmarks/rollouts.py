@@ -72,40 +72,36 @@ def bench_mjx(batch: int, steps: int, substeps: int, repeats: int, impl: str = "
 
 
 def bench_c(batch: int, steps: int, substeps: int) -> list[dict]:
-    """MuJoCo C: full rollouts (`rollout_c`) and bare `mj_step` replay of their controls."""
+    """MuJoCo C: batched full rollouts (`make_batched_rollout_c`: jitted controls, threaded
+    `mujoco.rollout`, jitted observer) and a bare single-thread `mj_step` replay of the same
+    controls (the physics floor)."""
     lays, trajs = _inputs(batch, steps)
-    one = lambda i: jax.tree_util.tree_map(lambda x: x[i], lays)
-    rollout.rollout_c(TASK, one(0), trajs[0], substeps)  # compile the host-side JAX pieces
+    sim = rollout.make_batched_rollout_c(TASK, steps, substeps)
+    jax.block_until_ready(sim(lays, trajs).success)  # compile the jitted pieces for this batch
     t0 = time.perf_counter()
-    ctrls, models = [], []
-    for i in range(batch):
-        rec = []
-        mx, _, _ = rollout._jitted(TASK, substeps)[0](one(i), trajs[i])
-        mj = scenes.to_mj_model(TASK, mx)
-        models.append(mj)
-        rollout.rollout_c(
-            TASK,
-            one(i),
-            trajs[i],
-            substeps,
-            mj=mj,
-            on_period=lambda t, d, rec=rec: rec.append(d.ctrl.copy()),
-        )
-        ctrls.append(rec)
+    jax.block_until_ready(sim(lays, trajs).success)
     full_s = time.perf_counter() - t0
+    qpos0, _, ctrl0, ctrl = rollout._c_controls(TASK, substeps)(lays, jnp.asarray(trajs), None)
+    qpos0, ctrl0, ctrl = (np.asarray(x, np.float64) for x in (qpos0, ctrl0, ctrl))
+    models = [
+        rollout.laid_out_mj_model(TASK, jax.tree_util.tree_map(lambda x, i=i: x[i], lays))
+        for i in range(batch)
+    ]
     n = batch * steps * substeps
     t0 = time.perf_counter()
-    for mj, rec in zip(models, ctrls, strict=True):
+    for b, mj in enumerate(models):
         d = mujoco.MjData(mj)
-        for c in rec:
+        d.qpos[:], d.ctrl[:] = qpos0[b], ctrl0[b]
+        mujoco.mj_forward(mj, d)
+        for c in ctrl[b]:
             d.ctrl[:] = c
-            for _ in range(substeps):
-                mujoco.mj_step(mj, d)
+            mujoco.mj_step(mj, d)
     bare_s = time.perf_counter() - t0
     row = dict(batch=batch, rows=steps, substeps=substeps, physics_steps=n, compile_s=0.0)
     return [
-        dict(engine="mujoco-c rollout_c (host JAX controller)", run_s=full_s, steps_per_s=n / full_s, **row),
-        dict(engine="mujoco-c mj_step only", run_s=bare_s, steps_per_s=n / bare_s, **row),
+        dict(engine=f"mujoco-c batched rollout ({rollout._threads()} threads)", run_s=full_s,
+             steps_per_s=n / full_s, **row),
+        dict(engine="mujoco-c mj_step only (1 thread)", run_s=bare_s, steps_per_s=n / bare_s, **row),
     ]  # fmt: skip
 
 

@@ -23,8 +23,7 @@ def render_scene(task: str, seed: int = 0, frame: float = 0.55, steps: int = 100
     """`[480, 640, 3]` uint8 image of `task` at fraction `frame` of its scripted reference."""
     lay = scenes.sample_layout(task, jax.random.PRNGKey(1000 + seed))
     traj = reference.reference_trajectory(task, lay, steps)
-    mx, _, _ = rollout._jitted(task, 10)[0](lay, traj)
-    mj = scenes.to_mj_model(task, mx)
+    mj = rollout.laid_out_mj_model(task, lay)
     renderer = mujoco.Renderer(mj, 480, 640)
     images = []
     at = int(frame * (steps - 1))

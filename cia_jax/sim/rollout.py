@@ -14,10 +14,12 @@ adapter and for the MJX-vs-C test. Control period = `substeps * model.TIMESTEP` 
 from __future__ import annotations
 
 import functools
+import os
 
 import jax
 import jax.numpy as jnp
 import mujoco
+import mujoco.rollout
 import numpy as np
 from flax import struct
 from mujoco import mjx
@@ -259,16 +261,155 @@ def make_batched_rollout(task: str, steps: int, substeps: int, domain_rand: bool
 
 
 # --- MuJoCo C twin -----------------------------------------------------------------------
+#
+# The controller is open loop in the measured state: each row's joint command follows from the
+# previous command and the row alone (`control.ik_step`), and the hand targets from the gripper
+# column. So a whole batch's actuator commands are one jitted call (`_c_controls`), the physics
+# is MuJoCo's own threaded `mujoco.rollout` over open-loop controls (C threads, both cores), and
+# the observer reads every period's state in one jitted scan (`_c_observe`). Per period the
+# observer sees what `mj_step` leaves in `MjData` (and `mjx.step` in `mjx.Data`): the joint
+# positions after the step, kinematics and contacts of the state the step started from.
 
 
 @functools.cache
-def _jitted(task: str, substeps: int):
+def _c_controls(task: str, substeps: int):
+    """Jitted `(layouts [B], trajs [B, T, 7], q0s [B, 6] | None) -> (qpos0 [B, nq],
+    q_cmd [B, T, 6], ctrl0 [B, nu], ctrl [B, T * substeps, nu])`."""
     dt = substeps * model.TIMESTEP
-    init = jax.jit(lambda lay, tr, q0: initial_state(task, scenes.mjx_model(task), lay, tr, dt, q0))
-    cmd = jax.jit(lambda q, row: commands(q, row, dt))
-    obs = jax.jit(lambda gs, lay, v, q0, er: observe(task, gs, lay, v, q0, er))
-    res = jax.jit(lambda o, qc, lay: _result(task, o, qc, lay, dt))
-    return init, cmd, obs, res
+    m = scenes.mjx_model(task)
+    a = (jnp.arange(substeps, dtype=jnp.float32) + 1.0) / substeps
+
+    def one(lay, tr, q0):
+        _, qpos0, q0 = initial_state(task, m, lay, tr, dt, q0)
+        q_cmd = control.track(q0, tr, dt)  # the per-row `commands`, row after row
+        hand_t = jax.vmap(hand.hand_targets)(tr[:, 6])  # [T, nh]
+        prev = jnp.concatenate([q0[None], q_cmd[:-1]])
+        arm = prev[:, None, :] + a[None, :, None] * (q_cmd - prev)[:, None, :]  # [T, S, 6]
+        hand_s = jnp.broadcast_to(hand_t[:, None, :], (*arm.shape[:2], hand_t.shape[-1]))
+        ctrl = jnp.concatenate([arm, hand_s], axis=-1).reshape(-1, 6 + hand_t.shape[-1])
+        ctrl0 = jnp.concatenate([q0, hand.hand_targets(tr[0, 6])])
+        return qpos0, q_cmd, ctrl0, ctrl
+
+    return jax.jit(jax.vmap(one))
+
+
+@functools.cache
+def _c_observe(task: str, substeps: int):
+    """Jitted `(geom_size [B, ngeom, 3], layouts [B], views StateView [B, T], qpos0 [B, nq],
+    q_cmd [B, T, 6]) -> RolloutResult [B]`: the observer scanned over each rollout's periods."""
+    dt = substeps * model.TIMESTEP
+
+    def one(gs, lay, views, qpos0, q_cmd):
+        def period(erased, v):
+            obs, erased = observe(task, gs, lay, v, qpos0, erased)
+            return erased, obs
+
+        _, obs = jax.lax.scan(period, jnp.zeros(scenes.N_MARKS, bool), views)
+        return _result(task, obs, q_cmd, lay, dt)
+
+    return jax.jit(jax.vmap(one))
+
+
+def _layout_key(layout: scenes.Layout) -> bytes:
+    return b"".join(np.asarray(x).tobytes() for x in jax.tree_util.tree_leaves(layout))
+
+
+@functools.cache
+def _apply_layout_jit(task: str):
+    return jax.jit(lambda lay: scenes.apply_layout(task, scenes.mjx_model(task), lay)[0])
+
+
+def laid_out_mj_model(task: str, layout: scenes.Layout) -> mujoco.MjModel:
+    """A fresh `mujoco.MjModel` of `task` with `layout` written into it (the C twin's scene)."""
+    return scenes.to_mj_model(task, _apply_layout_jit(task)(layout))
+
+
+def _threads() -> int:
+    """C threads for `mujoco.rollout`: the cores this process may use, at most 8."""
+    return max(1, min(8, len(os.sched_getaffinity(0))))
+
+
+def rollout_c_batch(
+    task: str,
+    layouts,
+    trajs,
+    substeps: int,
+    q0s=None,
+    models: list[mujoco.MjModel] | None = None,
+    ctrl_delays=None,
+    on_period=None,
+) -> RolloutResult:
+    """`B` rollouts on MuJoCo C (float64 physics, float32 controller and observer).
+
+    Args:
+      task: task name.
+      layouts: `Layout` with a leading `[B]` axis.
+      trajs: `[B, steps, 7]` trajectories.
+      substeps: physics steps per trajectory row.
+      q0s: optional `[B, 6]` start joints carried with the plans (else `control.start_joints`).
+      models: optional `B` laid-out `MjModel`s (the simulated robot passes perturbed ones); by
+        default one model per distinct layout, shared by every rollout in that layout.
+      ctrl_delays: optional `[B]` actuation delays in physics steps (controls reach the
+        actuators this late; until then the initial command holds).
+      on_period: optional callback `(b, period, mujoco.MjData)` with the state after each
+        control period of rollout `b` (rendering); the state is restored from the rollout.
+
+    Returns:
+      `RolloutResult` with a leading `[B]`, as `make_batched_rollout` gives.
+    """
+    trajs = np.asarray(trajs, np.float32)
+    n, steps = trajs.shape[0], trajs.shape[1]
+    layouts = jax.tree_util.tree_map(jnp.asarray, layouts)
+    q0_in = None if q0s is None else jnp.asarray(q0s, jnp.float32)
+    qpos0, q_cmd, ctrl0, ctrl = _c_controls(task, substeps)(layouts, jnp.asarray(trajs), q0_in)
+    qpos0, ctrl0, ctrl = (np.asarray(x, np.float64) for x in (qpos0, ctrl0, ctrl))
+    host = jax.tree_util.tree_map(np.asarray, layouts)
+    items = [jax.tree_util.tree_map(lambda x, b=b: x[b], host) for b in range(n)]
+    if models is None:  # one laid-out model per distinct layout
+        shared: dict[bytes, mujoco.MjModel] = {}
+        for lay in items:
+            k = _layout_key(lay)
+            if k not in shared:
+                shared[k] = laid_out_mj_model(task, lay)
+        models = [shared[_layout_key(lay)] for lay in items]
+    delays = np.zeros(n, int) if ctrl_delays is None else np.asarray(ctrl_delays, int)
+    nstep = steps * substeps
+    full = mujoco.mjtState.mjSTATE_FULLPHYSICS
+    init, datas = [], {}
+    for b in range(n):
+        d = datas.setdefault(id(models[b]), mujoco.MjData(models[b]))
+        mujoco.mj_resetData(models[b], d)
+        d.qpos[:] = qpos0[b]
+        d.ctrl[:] = ctrl0[b]
+        mujoco.mj_forward(models[b], d)
+        state = np.empty(mujoco.mj_stateSize(models[b], full))
+        mujoco.mj_getState(models[b], d, state, full)
+        init.append(state)
+        if delays[b]:
+            held = np.repeat(ctrl0[b][None], delays[b], axis=0)
+            ctrl[b] = np.concatenate([held, ctrl[b]])[:nstep]
+    threads = [mujoco.MjData(models[0]) for _ in range(min(_threads(), n))]
+    states, _ = mujoco.rollout.rollout(models, threads, np.stack(init), ctrl, nstep=nstep)
+    views, ngeom = [], models[0].ngeom
+    for b in range(n):
+        mj, d = models[b], datas[id(models[b])]
+        ends = states[b, substeps - 1 :: substeps]  # [T, nstate]: after each period
+        starts = np.concatenate([init[b][None], states[b]])[substeps - 1 :: substeps][:steps]
+        rows = []
+        for t in range(steps):
+            mujoco.mj_setState(mj, d, starts[t], full)
+            mujoco.mj_fwdPosition(mj, d)  # kinematics and contacts the period's last step used
+            v = view_c(mj, d)
+            mujoco.mj_setState(mj, d, ends[t], full)
+            rows.append(v.replace(qpos=np.asarray(d.qpos, np.float32)))
+            if on_period is not None:
+                mujoco.mj_forward(mj, d)
+                on_period(b, t, d)
+        views.append(jax.tree_util.tree_map(lambda *x: np.stack(x), *rows))
+    stacked = jax.tree_util.tree_map(lambda *x: jnp.asarray(np.stack(x)), *views)
+    gs = jnp.asarray(np.stack([np.asarray(mj.geom_size, np.float32) for mj in models]))
+    assert gs.shape[1] == ngeom
+    return _c_observe(task, substeps)(gs, layouts, stacked, jnp.asarray(qpos0, jnp.float32), q_cmd)
 
 
 def rollout_c(
@@ -281,57 +422,39 @@ def rollout_c(
     on_period=None,
     q0=None,
 ) -> RolloutResult:
-    """The same rollout on `mujoco.mj_step` (float64 physics, float32 controller and observer).
+    """One rollout on `mujoco.mj_step` (float64 physics, float32 controller and observer): the
+    batch of one of `rollout_c_batch`.
 
     Args:
       task, layout, traj, substeps: as in `rollout`.
-      mj: a laid-out `MjModel` to use instead of `scenes.to_mj_model(task, laid-out model)`
-        (the simulated robot passes a perturbed one).
+      mj: a laid-out `MjModel` to use instead of `laid_out_mj_model(task, layout)` (the
+        simulated robot passes a perturbed one).
       ctrl_delay: actuation delay in physics steps (controls reach the actuators this late).
       on_period: optional callback `(period, mujoco.MjData)` after each control period.
       q0: optional `[6]` start joints carried with the plan (else `control.start_joints`).
     """
-    init, cmd, obs_fn, res = _jitted(task, substeps)
-    traj = jnp.asarray(traj, jnp.float32)
-    mx, qpos0, q_cmd = init(layout, traj, None if q0 is None else jnp.asarray(q0, jnp.float32))
-    if mj is None:
-        mj = scenes.to_mj_model(task, mx)
-    d = mujoco.MjData(mj)
-    d.qpos[:] = np.asarray(qpos0, np.float64)
-    hand0 = np.asarray(hand.hand_targets(traj[0, 6]))
-    d.ctrl[:] = np.concatenate([np.asarray(q_cmd), hand0])
-    mujoco.mj_forward(mj, d)
-    pending = [d.ctrl.copy() for _ in range(ctrl_delay)]
-    erased = jnp.zeros(scenes.N_MARKS, bool)
-    gs = jnp.asarray(mj.geom_size, jnp.float32)
-    rows, cmds = [], []
-    for t in range(traj.shape[0]):
-        q_next, hand_t = cmd(q_cmd, traj[t])
-        qa, qb, ht = np.asarray(q_cmd), np.asarray(q_next), np.asarray(hand_t)
-        for k in range(substeps):
-            a = (k + 1.0) / substeps
-            pending.append(np.concatenate([qa + a * (qb - qa), ht]))
-            d.ctrl[:] = pending.pop(0)
-            mujoco.mj_step(mj, d)
-        o, erased = obs_fn(gs, layout, view_c(mj, d), qpos0, erased)
-        rows.append(o)
-        cmds.append(q_next)
-        q_cmd = q_next
-        if on_period is not None:
-            on_period(t, d)
-    stacked = jax.tree_util.tree_map(lambda *x: jnp.stack(x), *rows)
-    return res(stacked, jnp.stack(cmds), layout)
+    lays = jax.tree_util.tree_map(lambda x: jnp.asarray(x)[None], layout)
+    res = rollout_c_batch(
+        task,
+        lays,
+        np.asarray(traj, np.float32)[None],
+        substeps,
+        q0s=None if q0 is None else np.asarray(q0, np.float32)[None],
+        models=None if mj is None else [mj],
+        ctrl_delays=[ctrl_delay],
+        on_period=None if on_period is None else (lambda b, t, d: on_period(t, d)),
+    )
+    return jax.tree_util.tree_map(lambda x: x[0], res)
 
 
 def make_batched_rollout_c(task: str, steps: int, substeps: int):
     """`fn(layouts [B], trajs [B, steps, 7], q0s [B, 6] | None) -> RolloutResult [B]` on
-    MuJoCo C, one by one.
+    MuJoCo C (`rollout_c_batch`).
 
     The drop-in for `make_batched_rollout` on a machine without an accelerator: the same
-    controller and observer (`rollout_c`), float64 physics, and on this project's 2-core CPU
-    about 20x the throughput of MJX on the CPU (`benchmarks/README.md`, "Rollouts"); the
-    MJX-vs-C agreement is tested per scene in `tests/sim/test_rollout.py`. Its results are
-    stacked exactly as the MJX batch's are.
+    controller and observer, float64 physics in MuJoCo's threaded `rollout`, one laid-out
+    model per distinct layout; the MJX-vs-C agreement is tested per scene in
+    `tests/sim/test_rollout.py`. Its results are stacked exactly as the MJX batch's are.
     """
     scenes.check_task(task)
 
@@ -342,12 +465,7 @@ def make_batched_rollout_c(task: str, steps: int, substeps: int):
                 f"make_batched_rollout_c({task!r}, {steps}, {substeps}): trajs must be "
                 f"[B, {steps}, 7], got {list(trajs.shape)}"
             )
-        out = []
-        for b in range(trajs.shape[0]):
-            lay = jax.tree_util.tree_map(lambda x, b=b: x[b], layouts)
-            q0 = None if q0s is None else np.asarray(q0s[b], np.float32)
-            out.append(rollout_c(task, lay, trajs[b], substeps, q0=q0))
-        return jax.tree_util.tree_map(lambda *x: jnp.stack(x), *out)
+        return rollout_c_batch(task, layouts, trajs, substeps, q0s)
 
     return batched
 
