@@ -28,14 +28,13 @@ import numpy as np
 
 from benchmarks import common
 from benchmarks.inversion import make_params
-from cia_jax.adapt.feasible import feasible_plans_and_starts
+from cia_jax.adapt.candidates import candidate_plans
 from cia_jax.adapt.reward import alignment_fitness, embed_batch
 from cia_jax.adapt.tscem import TSCEM
 from cia_jax.align.model import IAAConfig, init_params
 from cia_jax.sim import model, scenes
 from cia_jax.sim.rollout import make_batched_simulator
 from cia_jax.trajgan.model import TrajGANConfig
-from cia_jax.trajgan.train import generate
 
 
 def build(task: str, popsize: int, steps: int, substeps: int, quick: bool, rollouts: str = "mjx"):
@@ -55,10 +54,9 @@ def build(task: str, popsize: int, steps: int, substeps: int, quick: bool, rollo
     layouts = jax.tree.map(lambda x: jnp.broadcast_to(x, (popsize,) + x.shape), layout)
     rollout = make_batched_simulator(task, steps, substeps, rollouts)
 
-    gen = jax.jit(jax.vmap(generate, in_axes=(None, 0)))
     dt = substeps * model.TIMESTEP
     # What the host loop rolls out: the feasible plans, each from its carried start joints.
-    plans = lambda g, v: feasible_plans_and_starts(gen(g, v), dt)
+    plans = lambda g, v: candidate_plans(g, v, dt)[1:]
 
     def iteration(state, key):
         # Jitted pieces composed on the host (as `cia_jax.adapt.host` does): the rollout is

@@ -41,7 +41,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from cia_jax.adapt.feasible import feasible_plans_and_starts
+from cia_jax.adapt.candidates import candidate_plans
 from cia_jax.adapt.log import ExecutionLog
 from cia_jax.adapt.reward import alignment_fitness
 from cia_jax.adapt.tscem import TSCEM
@@ -51,7 +51,6 @@ from cia_jax.priors.format import Priors, pad_batch, priors_from_arrays
 from cia_jax.priors.kinematics import unwrap_axis_angle
 from cia_jax.tasks import robot_command
 from cia_jax.trajgan import inversion
-from cia_jax.trajgan.train import generate
 
 
 @dataclasses.dataclass(frozen=True)
@@ -132,7 +131,6 @@ class TrialRunner:
             init_sigma_beta=cfg.init_sigma_beta,
         )
         self.exec_strategy = dataclasses.replace(self.strategy, popsize=cfg.executions)
-        self._gen = jax.jit(jax.vmap(lambda v: generate(learned.gan_params, v)))
 
     # -- pieces -------------------------------------------------------------------------
     def plans(self, latents: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array | None]:
@@ -140,11 +138,7 @@ class TrialRunner:
         latents `[B, 8]`: with `plan_dt`, the feasible plans and the joints each starts from
         (chosen once here, carried to the rollouts and the adapter); else `G(v)` itself, and
         the start branch is left to whoever executes it."""
-        gen = self._gen(latents)
-        if self.plan_dt is None:
-            return gen, gen, None
-        plans, starts = feasible_plans_and_starts(gen, self.plan_dt)
-        return gen, plans, starts
+        return candidate_plans(self.learned.gan_params, latents, self.plan_dt)
 
     def fitness(self, robot: Priors, key: jax.Array) -> np.ndarray:
         """Alignment fitness `[B]` of a padded batch of robot priors (rotations unwrapped in

@@ -35,7 +35,7 @@ from flax import struct
 from jax.sharding import Mesh
 from jax.sharding import PartitionSpec as P
 
-from cia_jax.adapt.feasible import feasible_plan_and_start
+from cia_jax.adapt.candidates import candidate_plans_traced
 from cia_jax.adapt.reward import alignment_fitness
 from cia_jax.adapt.tscem import TSCEM, TSCEMState
 from cia_jax.align.model import IAAConfig
@@ -45,7 +45,7 @@ from cia_jax.sim import model as sim_model
 from cia_jax.sim import scenes
 from cia_jax.sim.rollout import rollout
 from cia_jax.tasks import robot_command
-from cia_jax.trajgan.train import TrajGANParams, generate
+from cia_jax.trajgan.train import TrajGANParams
 
 EvaluateFn = Callable[[object, jax.Array, jax.Array], jax.Array]
 
@@ -222,8 +222,7 @@ def make_mjx_evaluate(
     dt = substeps * sim_model.TIMESTEP
 
     def evaluate(aux: MJXAux, latents: jax.Array, key: jax.Array) -> jax.Array:
-        gens = jax.vmap(generate, in_axes=(None, 0))(aux.gan, latents)
-        trajs, starts = jax.vmap(lambda g: feasible_plan_and_start(g, dt))(gens)
+        _, trajs, starts = candidate_plans_traced(aux.gan, latents, dt)
         trajs = robot_command(task, trajs)
         res = jax.vmap(lambda tr, q0: rollout(task, m, aux.layout, tr, substeps, q0=q0))(
             trajs, starts

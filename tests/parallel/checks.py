@@ -222,6 +222,41 @@ def check_tscem_mjx():
     print(f"tscem_mjx: fitness {fit.round(4).tolist()}")
 
 
+def check_tscem_plans():
+    """The sharded evaluation scores what the host loop executes: its first half
+    (`candidate_plans_traced`, what `make_mjx_evaluate` rolls out) run on a population sharded
+    over 8 devices gives the host loop's feasible plans and start joints
+    (`candidate_plans`, two jitted calls on one device): the plans within 1e-5 m / rad and the
+    start joints on the same branch (within 1e-4 rad)."""
+    from benchmarks.inversion import make_params
+    from cia_jax.adapt.candidates import candidate_plans, candidate_plans_traced
+    from cia_jax.trajgan.data import Normalizer
+    from cia_jax.trajgan.model import TrajGANConfig
+
+    steps, dt = 8, 0.04
+    # An untrained generator's raw output scattered around a reachable grasp pose (the mean
+    # of a recorded G(v_init), tests/adapt/data): realistic plans. Around the random default
+    # normaliser's unreachable poses the IK lands on clamped, rounding-sensitive solutions
+    # (seen: 8-device and 1-device programs then differ by up to 0.8 m in the plans).
+    rec = Path(__file__).parents[1] / "adapt" / "data" / "grasp_trial2_generated.json"
+    mean = np.asarray(json.loads(rec.read_text())["generated"], np.float32).mean(axis=0)
+    mean[6] = 0.0
+    std = np.asarray([0.02, 0.02, 0.02, 0.05, 0.05, 0.05, 1.0], np.float32)
+    gan = make_params(TrajGANConfig.quick(steps=steps, tokens=steps))
+    gan = gan.replace(norm=Normalizer(mean=jnp.asarray(mean), std=jnp.asarray(std)))
+    latents = jax.random.normal(jax.random.key(3), (16, 8)) * 0.5
+    m8 = mesh.make_mesh(8)
+    sharded = jax.jit(lambda g, v: candidate_plans_traced(g, v, dt))(
+        mesh.replicate(gan, m8), mesh.shard_batch(latents, m8)
+    )
+    assert len(sharded[1].sharding.device_set) == 8, sharded[1].sharding
+    gens, plans, starts = candidate_plans(gan, latents, dt)
+    np.testing.assert_allclose(np.asarray(sharded[0]), np.asarray(gens), atol=1e-5)
+    np.testing.assert_allclose(np.asarray(sharded[1]), np.asarray(plans), atol=1e-5)
+    np.testing.assert_allclose(np.asarray(sharded[2]), np.asarray(starts), atol=1e-4)
+    print(f"tscem_plans: max plan diff {np.abs(np.asarray(sharded[1]) - np.asarray(plans)).max():.2e}")
+
+
 # --- data-parallel training ----------------------------------------------------------------
 
 
