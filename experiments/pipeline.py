@@ -36,7 +36,9 @@ def priors_stage(cfg, priors: list, workdir: Path) -> dict:
         for p in priors
     ]
     out = {"task": cfg.task, "videos": len(priors), "per_video": rows}
-    (workdir / "priors_summary.json").write_text(json.dumps(out, indent=1))
+    tmp = workdir / "priors_summary.json.tmp"
+    tmp.write_text(json.dumps(out, indent=1))
+    os.replace(tmp, workdir / "priors_summary.json")
     return out
 
 
@@ -174,7 +176,7 @@ def adapt_stage(cfg, learned, workdir: Path, args, on_trial=None) -> dict:
 def write_results(
     cfg, workdir: Path, adapt: dict, times: dict, hardware: str, complete: bool = True
 ) -> dict:
-    """`results.json`, `results.md` and `results.png` in the workdir (atomically replaced;
+    """`results.json` (fsynced), `results.md` and `results.png` in the workdir (each atomically replaced;
     `complete` is False while trials are still running)."""
     rows, names = adapt["rows"], adapt["row_names"]
     rates = {k: float(np.mean([r[k] for r in rows])) for k in names}
@@ -191,7 +193,10 @@ def write_results(
         "config": dataclasses.asdict(cfg),
     }
     tmp = workdir / "results.json.tmp"
-    tmp.write_text(json.dumps(out, indent=1))
+    with tmp.open("w") as f:  # durable before it replaces the last complete results
+        f.write(json.dumps(out, indent=1))
+        f.flush()
+        os.fsync(f.fileno())
     os.replace(tmp, workdir / "results.json")
     labels = {
         "no_iteration": "CIA-w/o-Iter",
@@ -204,7 +209,9 @@ def write_results(
     md += ["| stage | wall time (s) |", "| --- | --- |"] + [
         f"| {k} | {v:.1f} |" for k, v in times.items()
     ]
-    (workdir / "results.md").write_text("\n".join(md) + "\n")
+    tmp = workdir / "results.md.tmp"
+    tmp.write_text("\n".join(md) + "\n")
+    os.replace(tmp, workdir / "results.md")
     import matplotlib
 
     matplotlib.use("Agg")
@@ -220,8 +227,9 @@ def write_results(
     for i, v in enumerate(rates.values()):
         ax.text(i, v + 0.02, f"{v:.2f}", ha="center")
     fig.tight_layout()
-    fig.savefig(workdir / "results.png", dpi=100)
+    fig.savefig(workdir / "results.png.tmp", dpi=100, format="png")
     plt.close(fig)
+    os.replace(workdir / "results.png.tmp", workdir / "results.png")
     return out
 
 

@@ -10,14 +10,14 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import sys
 import time
 from pathlib import Path
 
-from cia_jax.priors.format import PriorsError, load_folder
+from cia_jax import fault
 from cia_jax.tasks import TASKS
 from experiments.configs import get_config
+from experiments.workdir import WorkdirError, lock, open_run
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -57,6 +57,9 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument("--rollouts", choices=("auto", "mjx", "c"), default="auto",
                     help="where TS-CEM rolls its candidates out: batched MJX, or MuJoCo C one by one "
                          "(auto: MJX on a GPU, MuJoCo C on a CPU, where it is ~20x faster)")  # fmt: skip
+    ap.add_argument("--force-new", action="store_true",
+                    help="the workdir holds a run of another config: move it aside (WORKDIR.old-TIMESTAMP) "
+                         "and start afresh (without it such a workdir is refused)")  # fmt: skip
     ap.add_argument(
         "--stages",
         default="all",
@@ -67,6 +70,8 @@ def _parser() -> argparse.ArgumentParser:
 
 def load_or_generate_priors(cfg, data: Path | None) -> tuple[list, str]:
     """The task's human priors: every file of `data` validated first, else generated."""
+    from cia_jax.priors.format import PriorsError, load_folder
+
     if data is not None:
         priors, metas, paths = load_folder(data)
         tasks = {m.get("task") for m in metas if "task" in m}
@@ -139,25 +144,55 @@ def main(argv: list[str] | None = None) -> int:
         )
         return 2
     workdir = args.workdir or Path("runs") / args.task
+    say = lambda m: print(m, flush=True)  # noqa: E731
+    try:
+        # Before the slow imports: a workdir another run holds, or one of another config, is
+        # refused at once. Priors files are validated before a new workdir is created.
+        if workdir.exists():
+            lock(workdir)
+        if args.data is None:
+            open_run(workdir, dataclasses.asdict(cfg), args.force_new, say=say)
+    except WorkdirError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    from cia_jax.priors.format import PriorsError
+
     enable_compilation_cache()
     t0 = time.time()
     try:
-        priors, source = load_or_generate_priors(cfg, args.data)
-    except PriorsError as e:
+        if args.data is not None:
+            priors, source = load_or_generate_priors(cfg, args.data)
+            open_run(workdir, dataclasses.asdict(cfg), args.force_new, say=say)
+        else:
+            priors, source = load_or_generate_priors(cfg, None)
+    except (PriorsError, WorkdirError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
-    workdir.mkdir(parents=True, exist_ok=True)
-    (workdir / "config.json").write_text(json.dumps(dataclasses.asdict(cfg), indent=2))
+    fault.point("priors")
     print(
         f"[priors] {args.task}: {source}; {summarize(priors)} ({time.time() - t0:.1f} s)",
         flush=True,
     )
+    from cia_jax.adapt.log import LogError
+    from cia_jax.hardware.base import ControllerUnavailable, SafetyError
+    from cia_jax.parallel.checkpoint import CheckpointError
     from experiments import pipeline
 
     try:
         return pipeline.run(cfg, priors, workdir, stages, args, t_start=t0)
-    except pipeline.WorkdirMismatch as e:
+    except (pipeline.WorkdirMismatch, LogError, CheckpointError) as e:
         print(f"error: {e}", file=sys.stderr)
+        return 2
+    except ControllerUnavailable as e:  # nothing was executed or recorded: the log is intact
+        print(f"error: {e}; the log is intact: run the same command again once the arm is back",
+              file=sys.stderr)  # fmt: skip
+        return 2
+    except SafetyError as e:  # at connect: the controller's frames or run mode refused
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    except OSError as e:  # a full disk while writing results or checkpoints
+        print(f"error: {e.filename or workdir}: {e.strerror or e}; the last complete state is kept",
+              file=sys.stderr)  # fmt: skip
         return 2
 
 

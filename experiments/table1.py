@@ -43,6 +43,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from cia_jax.tasks import TASKS
+from experiments.workdir import WorkdirError, lock
 
 # Table I of ../shared/paper/cia-paper.tex (label table-cia), success rates out of 30 trials.
 PAPER_TABLE_I = {
@@ -176,7 +177,7 @@ def learn(task: str, args, bcfg: BaselineConfig) -> Context:
 
     cfg = run_config(task, args)
     workdir = args.workdir / task
-    workdir.mkdir(parents=True, exist_ok=True)
+    lock(workdir)  # one writer per workdir (held until the process ends)
     t0 = time.time()
     priors, source = load_or_generate_priors(cfg, None)
     say(f"[{task}] priors: {source}")
@@ -338,7 +339,8 @@ def evaluate_makers(ctx: Context, makers: dict) -> list[dict]:
                     np.linalg.norm(plan[:, :3] - raw[:, :3], axis=1).max()
                 )
                 try:
-                    ex = robot.execute(robot_command(cfg.task, plan), layout=layout)
+                    ex = robot.execute(robot_command(cfg.task, plan), layout=layout,
+                                       execution_id=f"{name}/t{t:03d}")  # fmt: skip
                     rows[t][name], rows[t][name + "_rejected"] = bool(ex.success), None
                 except SafetyError as e:
                     rows[t][name], rows[t][name + "_rejected"] = False, str(e)[:300]
@@ -527,7 +529,11 @@ def main(argv: list[str] | None = None) -> int:
     ours, trials, per_task, times, safety, cls_reports = {}, {}, {}, {}, {}, {}
     for ti, task in enumerate(tasks):
         t0 = time.time()
-        ctx = learn(task, args, bcfg)
+        try:
+            ctx = learn(task, args, bcfg)
+        except WorkdirError as e:  # another process writes this task's workdir
+            print(f"error: {e}", file=sys.stderr)
+            return 2
         rows = evaluate_makers(ctx, train_baselines(ctx))
         cia = run_cia(ctx, "cia")
         iters = ctx.cfg.cem_iterations

@@ -25,6 +25,7 @@ import numpy as np
 
 from cia_jax.baselines import ablations
 from experiments import table1
+from experiments.workdir import WorkdirError
 
 # Table V of ../shared/paper/cia-paper.tex (label table-ablation2), success rates (30 trials).
 PAPER_TABLE_V = {
@@ -45,7 +46,11 @@ def main(argv: list[str] | None = None) -> int:
     ours, trials, per_task, times, safety, cls_reports = {}, {}, {}, {}, {}, {}
     for ti, task in enumerate(tasks):
         t0 = time.time()
-        ctx = table1.learn(task, args, bcfg)
+        try:
+            ctx = table1.learn(task, args, bcfg)
+        except WorkdirError as e:  # another process writes this task's workdir
+            print(f"error: {e}", file=sys.stderr)
+            return 2
         iters = ctx.cfg.cem_iterations
         runs = {
             run: table1.run_cia(ctx, run)

@@ -26,7 +26,11 @@ Two choices the paper leaves open (both departures are recorded in the README):
 
 Every execution goes to the `ExecutionLog` before the next one starts; a resumed trial reads
 recorded executions back instead of executing them again. The candidate draws depend only on
-the seeds and on recorded rewards, so a resumed trial replays the same plan. A trial whose last
+the seeds and on recorded rewards, and the adapter's own draws (the simulated robot's actuation
+delay) on the execution's id, which `execute` passes along, so a resumed trial replays the same
+plan and the same executions. A controller fault mid-execution (the adapter stopped the arm) is
+recorded as a failed execution with its reason (`rejected`, `fault: true`); a controller that
+cannot be reached raises `ControllerUnavailable` out of the trial, recording nothing. A trial whose last
 policy is recorded is finished: its row is read from the log without simulating anything
 (`recorded_trial`), so a table over finished runs is assembled in minutes.
 """
@@ -41,12 +45,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from cia_jax import fault
 from cia_jax.adapt.feasible import feasible_plans
 from cia_jax.adapt.log import ExecutionLog
 from cia_jax.adapt.reward import alignment_fitness
 from cia_jax.adapt.tscem import TSCEM
 from cia_jax.align.model import IAAConfig
-from cia_jax.hardware.base import SafetyError
+from cia_jax.hardware.base import ControllerFault, SafetyError
 from cia_jax.priors.format import Priors, pad_batch, priors_from_arrays
 from cia_jax.priors.kinematics import unwrap_axis_angle
 from cia_jax.tasks import robot_command
@@ -101,7 +106,8 @@ class TrialRunner:
       cfg: `AdaptConfig`.
       simulate: `fn(layouts [B], trajs [B, steps, 7]) -> (Priors [B, T], success [B])`, the
         batched MJX rollout on the host's belief of the scene.
-      adapter: an `Adapter` (`execute(traj, layout=...) -> Execution`).
+      adapter: an `Adapter` (`execute(traj, layout=..., execution_id=...) -> Execution`); its
+        `ControllerUnavailable` (nothing executed, nothing recorded) ends the trial.
       contact_target: `fn(layout) -> [3]` tool position at contact (the inversion's target).
       log: the `ExecutionLog`.
       progress: `fn(str)` for progress lines.
@@ -148,7 +154,9 @@ class TrialRunner:
         robot = robot.replace(wrist_rot=jax.vmap(unwrap_axis_angle)(robot.wrist_rot))
         if self.fitness_fn is not None:
             return np.asarray(self.fitness_fn(robot, key), np.float32)
-        f = alignment_fitness(lr.iaa_params, robot, lr.z_human, lr.mask_human, key, lr.iaa_config, self.cfg.n_demos)
+        f = alignment_fitness(
+            lr.iaa_params, robot, lr.z_human, lr.mask_human, key, lr.iaa_config, self.cfg.n_demos
+        )
         return np.asarray(f)
 
     def execute(self, rec_id: str, kind: str, traj: np.ndarray, layout, key, extra: dict) -> dict:
@@ -161,15 +169,24 @@ class TrialRunner:
         if "generated" in record:
             record["generated"] = np.asarray(record["generated"]).round(5)
         try:
-            ex = self.adapter.execute(robot_command(self.task, np.asarray(traj)), layout=layout)
-        except SafetyError as e:
-            record.update(rejected=str(e), reward=None, success=False, priors=None, seconds=time.time() - t0)
+            ex = self.adapter.execute(
+                robot_command(self.task, np.asarray(traj)), layout=layout, execution_id=rec_id
+            )
+        except SafetyError as e:  # refused before motion, or a controller fault (arm stopped)
+            record.update(
+                rejected=str(e), reward=None, success=False, priors=None, seconds=time.time() - t0
+            )
+            if isinstance(e, ControllerFault):
+                record["fault"] = True
+                self.progress(f"  execution {rec_id}: controller fault, recorded as failed: {e}")
+            fault.point("execution")
             return self.log.append(record)
         robot = pad_batch([ex.priors])
         reward = float(self.fitness(robot, key)[0])
         record.update(rejected=None, reward=reward, success=bool(ex.success) if ex.success is not None else None,
                       priors=_priors_to_record(ex.priors), seconds=time.time() - t0,
                       info={k: v for k, v in ex.info.items() if isinstance(v, int | float | str | bool)})  # fmt: skip
+        fault.point("execution")
         return self.log.append(record)
 
     # -- one trial -------------------------------------------------------------------------
@@ -185,13 +202,18 @@ class TrialRunner:
             v_init = jnp.asarray(self.init_latent_fn(layout, k_inv), jnp.float32)
             conf, err = 1.0, float(inversion.inversion_loss(lr.gan_params, v_init, target[0]))
         out = {"trial": trial, "confidence": conf, "inversion_error_m": err}
+        fault.point("inversion")
         if conf < cfg.min_confidence:
-            self.progress(f"  trial {trial}: rejected by inversion (confidence {conf:.3f} < {cfg.min_confidence})")
+            self.progress(
+                f"  trial {trial}: rejected by inversion (confidence {conf:.3f} < {cfg.min_confidence})"
+            )
             out.update(rejected=True, **{name: False for name in self.row_names()})
             return out
         done = self.recorded_trial(trial)
         if done is not None:
-            self.progress(f"  trial {trial}: every execution is in the log; read back, nothing simulated or executed")
+            self.progress(
+                f"  trial {trial}: every execution is in the log; read back, nothing simulated or executed"
+            )
             return {**out, **done}
         gen0, plan0 = (np.asarray(x[0]) for x in self.plans(v_init[None]))
         # One reward per trial: the same randomly chosen human demonstrations score every
@@ -215,11 +237,14 @@ class TrialRunner:
             k_ask = jax.random.fold_in(k_it, 1)
             latents, kk, beta, state = self.strategy.ask(state, k_ask)
             gens, trajs = self.plans(latents)
-            layouts = jax.tree.map(lambda x: jnp.broadcast_to(x, (cfg.population, *jnp.shape(x))), layout)
+            layouts = jax.tree.map(
+                lambda x: jnp.broadcast_to(x, (cfg.population, *jnp.shape(x))), layout
+            )
             robot, sim_success = self.simulate(layouts, robot_command(self.task, trajs))
             sim_fit = self.fitness(robot, k_rew)
             sim_success = np.asarray(sim_success)
             ranked = np.argsort(-np.nan_to_num(sim_fit, nan=-np.inf))
+            fault.point("tscem")
             order = self.select_safe(trial, it, ranked, trajs)
             fits = []
             if not order:  # nothing safe to try: keep the distribution, policy = best so far
@@ -236,12 +261,19 @@ class TrialRunner:
             kk_e = jnp.asarray([int(kk[c]) for c in order])
             beta_e = jnp.asarray([float(beta[c]) for c in order])
             if order:
-                tell = dataclasses.replace(self.exec_strategy, num_elites=min(cfg.elites, len(order)))
+                tell = dataclasses.replace(
+                    self.exec_strategy, num_elites=min(cfg.elites, len(order))
+                )
                 state = tell.tell(state, kk_e, beta_e, jnp.asarray(fits, jnp.float32))
             # The policy after this iteration: the best-rewarded execution so far (the reward is
             # the only success signal the method has; the refit mean can fall between elites
             # of different directions).
-            k_pol, b_pol, genp, trajp = best_ex["k"], best_ex["beta"], best_ex["gen"], best_ex["traj"]
+            k_pol, b_pol, genp, trajp = (
+                best_ex["k"],
+                best_ex["beta"],
+                best_ex["gen"],
+                best_ex["traj"],
+            )
             rec = self.execute(f"t{trial:03d}/i{it}/policy", "policy", trajp, layout, k_rew,
                                {"trial": trial, "iteration": it, "k": k_pol, "beta": b_pol,
                                 **self._generated(genp)})  # fmt: skip
@@ -284,7 +316,9 @@ class TrialRunner:
             else:
                 skipped += 1
         if skipped and rec is None:
-            self.progress(f"  trial {trial} iter {it}: {skipped} better-ranked candidates failed the safety checks")
+            self.progress(
+                f"  trial {trial} iter {it}: {skipped} better-ranked candidates failed the safety checks"
+            )
         return chosen
 
     def _generated(self, gen) -> dict:

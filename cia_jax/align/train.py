@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import os
 import sys
 import time
 from collections.abc import Sequence
@@ -27,9 +28,11 @@ import optax
 import orbax.checkpoint as ocp
 from flax import struct
 
+from cia_jax import fault
 from cia_jax.align import augment, losses, metrics, peers
 from cia_jax.align.augment import HindsightConfig
 from cia_jax.align.model import IAAConfig, embed, embed_frames, init_params
+from cia_jax.parallel import checkpoint
 from cia_jax.priors.format import Priors, pad_batch
 
 
@@ -260,9 +263,8 @@ def train(cfg: TrainConfig, workdir: str | Path, videos: Sequence[Priors]) -> Tr
         workdir / "ckpt", options=ocp.CheckpointManagerOptions(max_to_keep=cfg.keep, create=True)
     )
     start = 0
-    latest = mngr.latest_step()
+    state, latest = checkpoint.restore_newest(mngr, state, "[align]")
     if latest is not None:
-        state = mngr.restore(latest, args=ocp.args.StandardRestore(state))
         start = latest
         sys.stderr.write(f"[align] resumed from checkpoint epoch {latest} in {workdir}\n")
     if start >= cfg.epochs:
@@ -270,16 +272,19 @@ def train(cfg: TrainConfig, workdir: str | Path, videos: Sequence[Priors]) -> Tr
         return state
     data = pad_batch(list(videos))
     log_path = workdir / "metrics.jsonl"
-    if log_path.exists():  # drop lines of epochs after the restored checkpoint
-        lines = [ln for ln in log_path.read_text().splitlines() if ln.strip()]
-        kept = [ln for ln in lines if json.loads(ln)["epoch"] <= start]
-        log_path.write_text("".join(ln + "\n" for ln in kept))
+    if log_path.exists():  # drop lines of epochs after the restored checkpoint (and a torn one)
+        lines = log_path.read_text().split("\n")
+        kept = [ln for ln in lines[:-1] if ln.strip() and json.loads(ln)["epoch"] <= start]
+        tmp = log_path.with_name(log_path.name + ".tmp")
+        tmp.write_text("".join(ln + "\n" for ln in kept))
+        os.replace(tmp, log_path)
     run_epoch = make_epoch_fn(cfg)
     t0 = time.time()
     for epoch in range(start, cfg.epochs):
         key = jax.random.fold_in(jax.random.fold_in(base, 1), epoch)
         state, ms = run_epoch(state, data, key)
         ms = {k: float(v) for k, v in jax.device_get(ms).items()}
+        fault.point("iaa_epoch")
         mngr.save(epoch + 1, args=ocp.args.StandardSave(state))
         mngr.wait_until_finished()
         with log_path.open("a") as f:

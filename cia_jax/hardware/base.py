@@ -23,6 +23,27 @@ class SafetyError(RuntimeError):
     """A trajectory was refused by the safety checks, or the robot faulted (one-line message)."""
 
 
+class ControllerFault(SafetyError):
+    """The controller faulted while a trajectory was executing (no reply, an error code, a
+    dropped link, a joint error state); the adapter sent its stop before raising. The execution
+    is over and is never resumed: a later execution starts again from its approach move."""
+
+
+class ControllerUnavailable(ConnectionError):
+    """The controller cannot be reached (connect failed, or no reply after reconnecting), or
+    it is not ready to move (an error state before any motion). Nothing was executed and
+    nothing is recorded: the run ends, and the same command resumes once the arm is back.
+
+    Attributes:
+      address: `"ip:port"`.
+      code: the SDK's return code of the call that failed (None where the SDK gave none).
+    """
+
+    def __init__(self, message: str, address: str, code: int | None = None):
+        super().__init__(message)
+        self.address, self.code = address, code
+
+
 @dataclasses.dataclass(frozen=True)
 class SafetyReport:
     """Outcome of the pre-motion safety checks.
@@ -77,12 +98,19 @@ class Adapter(Protocol):
         """Runs the shared safety checks on `traj [steps, 7]`; moves nothing."""
         ...
 
-    def execute(self, traj: jax.Array | np.ndarray, layout: Any = None) -> Execution:
-        """Validates, then executes `traj [steps, 7]`; raises `SafetyError` if refused or faulted.
+    def execute(
+        self, traj: jax.Array | np.ndarray, layout: Any = None, *, execution_id: str | None = None
+    ) -> Execution:
+        """Validates, then executes `traj [steps, 7]`; raises `SafetyError` if refused,
+        `ControllerFault` (a `SafetyError`) if the robot faulted and was stopped, and
+        `ControllerUnavailable` if the robot cannot be reached or is not ready to move.
 
         Args:
           traj: `[steps, 7]` anchor-frame trajectory (metres, axis-angle, gripper in [0, 1]).
           layout: the task layout (object position etc.) where the adapter needs it.
+          execution_id: the log record's id (`tNNN/init`, `tNNN/iK/eJJJ`, `tNNN/iK/policy`);
+            every random draw of an execution derives from it (and the seeds), never from a
+            counter in the adapter, so a resumed run replays the same draws.
         """
         ...
 

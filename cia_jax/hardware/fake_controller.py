@@ -190,7 +190,7 @@ class FakeController:
         name = cmd.get("command", "")
         if name in MOTION_COMMANDS:
             self.motion_count += 1
-            if self.drop_after_motion is not None and self.motion_count >= self.drop_after_motion:
+            if self.motion_count == self.drop_after_motion:  # once: later clients are served
                 conn.shutdown(socket.SHUT_RDWR)
                 return False
         n = self.counts[name] = self.counts.get(name, 0) + 1

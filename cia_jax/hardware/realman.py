@@ -21,7 +21,16 @@ Execution of one trajectory (`execute`):
    pose;
 4. any fault (non-zero return code, arm error code, exception, frame later than `max_lag_s`)
    sends `rm_set_arm_stop()` (and, when the SDK link is broken, the same command over a fresh
-   socket), then raises `SafetyError`.
+   socket), then raises `ControllerFault` (a `SafetyError`): nothing else is sent for that
+   trajectory, and the host records the execution as failed with the reason.
+
+Reconnect policy. A half-streamed trajectory is never resumed. A state read that fails (the
+one `validate` and `execute` make before anything moves, e.g. after a dropped link) closes the
+SDK handle and connects afresh, up to `reconnect_attempts` times `reconnect_wait_s` apart; the
+next execution then starts over from its approach move. A
+controller that stays unreachable, or that reports an arm error state before any motion,
+raises `ControllerUnavailable` naming the address and the SDK's return code: nothing is
+executed or recorded, and the run can resume once the arm is back.
 
 Recorded robot priors: wrist_pos / wrist_rot from the reported flange pose converted back to
 the anchor-frame tcp; keypoints_2d the tcp projected by the scene camera (`sim.camera`);
@@ -49,7 +58,14 @@ from collections.abc import Callable
 import jax.numpy as jnp
 import numpy as np
 
-from cia_jax.hardware.base import AdapterBase, Execution, SafetyError, SafetyReport
+from cia_jax.hardware.base import (
+    AdapterBase,
+    ControllerFault,
+    ControllerUnavailable,
+    Execution,
+    SafetyError,
+    SafetyReport,
+)
 from cia_jax.hardware.safety import SafetyConfig, check_trajectory, start_branch, well_formed
 from cia_jax.priors.format import Priors
 from cia_jax.sim import camera, rm65
@@ -61,6 +77,9 @@ _t = np.asarray(rm65.TCP_IN_FLANGE, float)
 HAND_OPEN = (1000, 1000, 1000, 1000, 1000, 1000)  # Inspire: 1000 extended, 0 fully bent
 HAND_CLOSED = (0, 0, 0, 0, 0, 1000)  # fingers and thumb bent, thumb rotated across the palm
 THREAD_MODES = {"single": 0, "dual": 1, "triple": 2}
+# SDK return codes of a broken link: send failed, receive failed / timed out, parse failed,
+# single-thread timeout (1, "refused", is an answer: the link is fine).
+LINK_CODES = (-1, -2, -3, -5)
 
 
 def _import_sdk():
@@ -177,6 +196,8 @@ class RealmanRM65(AdapterBase):
       hand_open, hand_closed: the 6 Inspire angles (0-1000) for gripper states 0 and 1.
       box_fn: optional object detector `(frame, tcp_pos [3]) -> box [4]` for the priors.
       log_level: SDK log level (0 debug .. 3 error).
+      reconnect_attempts: fresh connections tried when the controller stops answering.
+      reconnect_wait_s: seconds between them.
     """
 
     def __init__(
@@ -197,6 +218,8 @@ class RealmanRM65(AdapterBase):
         hand_closed=HAND_CLOSED,
         box_fn: Callable[[int, np.ndarray], np.ndarray] | None = None,
         log_level: int = 3,
+        reconnect_attempts: int = 3,
+        reconnect_wait_s: float = 1.0,
     ):
         if thread_mode not in THREAD_MODES:
             raise ValueError(f"thread_mode '{thread_mode}'; valid: {', '.join(THREAD_MODES)}")
@@ -208,7 +231,12 @@ class RealmanRM65(AdapterBase):
         self.max_lag_s = max_lag_s
         self.hand_open, self.hand_closed = list(hand_open), list(hand_closed)
         self.box_fn, self.log_level = box_fn, log_level
+        self.reconnect_attempts, self.reconnect_wait_s = reconnect_attempts, reconnect_wait_s
         self._arm = None
+
+    @property
+    def address(self) -> str:
+        return f"{self.ip}:{self.port}"
 
     # --- link ------------------------------------------------------------------------------
 
@@ -226,10 +254,19 @@ class RealmanRM65(AdapterBase):
         handle = arm.rm_create_robot_arm(self.ip, self.port, level=self.log_level)
         if handle.id == -1:
             arm.rm_delete_robot_arm()
-            raise ConnectionError(f"RealmanRM65: cannot connect to {self.ip}:{self.port}")
+            raise ControllerUnavailable(
+                f"RealmanRM65: cannot connect to {self.address} (rm_create_robot_arm returned "
+                f"handle -1)", self.address, -1
+            )  # fmt: skip
         self._arm = arm
         try:
-            self._check(arm.rm_set_arm_run_mode(0 if self.dry_run else 1), "rm_set_arm_run_mode")
+            code = arm.rm_set_arm_run_mode(0 if self.dry_run else 1)
+            if code in LINK_CODES:
+                raise ControllerUnavailable(
+                    f"RealmanRM65: controller {self.address}: rm_set_arm_run_mode returned {code}",
+                    self.address, code,
+                )  # fmt: skip
+            self._check(code, "rm_set_arm_run_mode")
             for call in ("rm_get_current_work_frame", "rm_get_current_tool_frame"):
                 code, frame = getattr(arm, call)()
                 self._check(code, call)
@@ -247,10 +284,51 @@ class RealmanRM65(AdapterBase):
             self._arm.rm_delete_robot_arm()
             self._arm = None
 
+    def _read_state(self) -> tuple[int, dict]:
+        try:
+            return self._arm.rm_get_current_arm_state()
+        except Exception as e:  # noqa: BLE001 - an SDK exception is a failed read
+            log.error("RealmanRM65: rm_get_current_arm_state raised %s", e)
+            return -1, {}
+
+    def _reconnect(self, code: int) -> tuple[int, dict]:
+        """Fresh connections until a state read answers; `ControllerUnavailable` otherwise."""
+        for attempt in range(1, self.reconnect_attempts + 1):
+            log.warning("RealmanRM65: %s: state read returned %s; reconnecting (%d of %d)",
+                        self.address, code, attempt, self.reconnect_attempts)  # fmt: skip
+            self.close()
+            try:
+                self.connect()
+            except ControllerUnavailable as e:
+                code = e.code
+            else:
+                code, state = self._read_state()
+                if code == 0:
+                    return code, state
+            time.sleep(self.reconnect_wait_s)
+        raise ControllerUnavailable(
+            f"RealmanRM65: controller {self.address} unreachable: rm_get_current_arm_state "
+            f"returned {code} after {self.reconnect_attempts} reconnects",
+            self.address, code,
+        )  # fmt: skip
+
     def current_joints(self) -> np.ndarray:
-        """`[6]` current joints, radians (raises `SafetyError` on a failed read)."""
-        code, state = self._arm.rm_get_current_arm_state()
-        self._check(code, "rm_get_current_arm_state")
+        """`[6]` current joints, radians, of an arm ready to move. A failed read reconnects
+        (see the module docstring); raises `ControllerUnavailable` if the controller stays
+        unreachable or reports arm error codes (nothing has moved)."""
+        if self._arm is None:
+            raise ControllerUnavailable(
+                f"RealmanRM65: not connected to {self.address}", self.address
+            )
+        code, state = self._read_state()
+        if code != 0:
+            code, state = self._reconnect(code)
+        errs = [_code(e) for e in state["err"]["err"]]
+        if any(errs):
+            raise ControllerUnavailable(
+                f"RealmanRM65: controller {self.address} reports arm error codes {errs} before "
+                f"any motion; clear them (rm_clear_system_err) and run again", self.address, 0,
+            )  # fmt: skip
         return np.deg2rad(np.asarray(state["joint"][:6], float))
 
     def stop(self) -> None:
@@ -304,10 +382,14 @@ class RealmanRM65(AdapterBase):
             angles = self.hand_closed if closed else self.hand_open
             self._check(self._arm.rm_set_hand_angle(angles, False, 1), "rm_set_hand_angle")
 
-    def execute(self, traj, layout=None, confidence: float | None = None) -> Execution:
-        """Validates, then streams `traj [steps, 7]`; see the module docstring for the sequence."""
+    def execute(self, traj, layout=None, *, execution_id: str | None = None,
+                confidence: float | None = None) -> Execution:  # fmt: skip
+        """Validates, then streams `traj [steps, 7]`; see the module docstring for the sequence.
+        `execution_id` (the log record's id) goes to `info`; nothing here is random."""
         if self._arm is None:
-            raise SafetyError("RealmanRM65: not connected (call connect() or use `with`)")
+            raise ControllerUnavailable(
+                f"RealmanRM65: not connected to {self.address} (call connect() or use `with`)", self.address
+            )  # fmt: skip
         t_validate = time.perf_counter()
         traj = self._prepare(traj)
         report = self._validate_prepared(traj, confidence)
@@ -349,8 +431,12 @@ class RealmanRM65(AdapterBase):
         except BaseException as e:
             self.stop()
             if isinstance(e, SafetyError):
-                raise SafetyError(f"{e} at frame {frame}; arm stopped") from e
-            raise SafetyError(f"RealmanRM65: {type(e).__name__}: {e} at frame {frame}") from e
+                raise ControllerFault(f"{e} at frame {frame}; arm stopped") from e
+            if not isinstance(e, Exception):  # KeyboardInterrupt, SystemExit: stopped, passed on
+                raise
+            raise ControllerFault(
+                f"RealmanRM65: {type(e).__name__}: {e} at frame {frame}; arm stopped"
+            ) from e
         priors, box_source = self._record(poses, grip.astype(float), layout)
         info = {"t_start": t_wall, "t_end": time.time(), "frames": steps,
                 "period_s": self.period_s, "max_lag_s": float(lags.max()),
@@ -358,6 +444,8 @@ class RealmanRM65(AdapterBase):
                 "safety": report.info}  # fmt: skip
         info["duration_s"] = info["t_end"] - info["t_start"]
         info["object_box"] = box_source
+        if execution_id is not None:
+            info["execution_id"] = execution_id
         return Execution(priors=priors, success=None, info=info)
 
     def _record(self, poses: np.ndarray, contact: np.ndarray, layout) -> tuple[Priors, str]:

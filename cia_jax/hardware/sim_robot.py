@@ -10,7 +10,9 @@ host planned in MJX and what the "robot" does differ as they would on hardware:
 - physics: friction, masses, inertia, joint damping and actuator gains scaled by
   `cia_jax.sim.randomize.randomize`, fixed per scene;
 - actuation delay: controls reach the actuators 0..`max_delay_steps` physics steps late,
-  drawn per execution;
+  drawn per execution from the scene, the seed and the execution's id (`execution_id`, the
+  log record's `tNNN/iK/eJJJ`), never from a counter in this object: a resumed run, which
+  reads earlier executions back instead of executing them, draws the same delays;
 - camera calibration error: the recorded 2D keypoints and object box are shifted and scaled
   in the image (`camera_shift`, `camera_scale`), fixed per scene.
 
@@ -48,11 +50,18 @@ def _start_ik(traj: jax.Array, dt: float) -> jax.Array:
     return control.start_joints(traj, ik_seeds(), dt)
 
 
+def _id_int(execution_id: str) -> int:
+    """A 31-bit integer of an execution id (stable across processes, unlike `hash`)."""
+    return int.from_bytes(hashlib.sha256(execution_id.encode()).digest()[:4], "little") & 0x7FFFFFFF
+
+
 def _scene_key(layout: scenes.Layout, seed: int) -> jax.Array:
     """A key that depends only on the scene (its layout values) and the adapter seed."""
     leaves = [np.asarray(x, np.float64).round(6).tobytes() for x in jax.tree.leaves(layout)]
     digest = hashlib.sha256(b"".join(leaves)).digest()
-    return jax.random.fold_in(jax.random.PRNGKey(seed), int.from_bytes(digest[:4], "little") & 0x7FFFFFFF)
+    return jax.random.fold_in(
+        jax.random.PRNGKey(seed), int.from_bytes(digest[:4], "little") & 0x7FFFFFFF
+    )
 
 
 @dataclasses.dataclass
@@ -78,7 +87,6 @@ class SimRobot(AdapterBase):
     camera_scale: float = 0.02
     perturb: bool = True
     stream_period_s: float = 0.02
-    executions: int = dataclasses.field(default=0, init=False)
 
     def __post_init__(self):
         scenes.check_task(self.task)
@@ -117,14 +125,24 @@ class SimRobot(AdapterBase):
         laid, _ = scenes.apply_layout(self.task, scenes.mjx_model(self.task), true)
         laid = randomize.randomize(laid, k_dr)
         mj = scenes.to_mj_model(self.task, laid, fields=scenes.LAYOUT_FIELDS + DR_FIELDS)
-        shift = np.asarray(jax.random.uniform(k_cam, (2,), minval=-1.0, maxval=1.0)) * self.camera_shift
-        scale = 1.0 + float(jax.random.uniform(k_sc, (), minval=-1.0, maxval=1.0)) * self.camera_scale
+        shift = (
+            np.asarray(jax.random.uniform(k_cam, (2,), minval=-1.0, maxval=1.0)) * self.camera_shift
+        )
+        scale = (
+            1.0 + float(jax.random.uniform(k_sc, (), minval=-1.0, maxval=1.0)) * self.camera_scale
+        )
         return true, mj, (shift, scale)
 
-    def execute(self, traj, layout: scenes.Layout | None = None, confidence=None) -> Execution:
-        """Validates, then executes `traj [steps, 7]` in the perturbed scene of `layout`."""
+    def execute(self, traj, layout: scenes.Layout | None = None, *, execution_id: str | None = None,
+                confidence=None) -> Execution:  # fmt: skip
+        """Validates, then executes `traj [steps, 7]` in the perturbed scene of `layout`; the
+        actuation delay is drawn from `(seed, layout, execution_id)` (required when perturbed)."""
         if layout is None:
             raise ValueError("SimRobot.execute: layout is required (the scene to simulate)")
+        if self.perturb and execution_id is None:
+            raise ValueError(
+                "SimRobot.execute: execution_id is required (it keys the actuation delay)"
+            )
         report = self.validate(traj, confidence)
         if not report.ok:
             raise SafetyError(f"trajectory rejected before execution: {'; '.join(report.reasons)}")
@@ -132,10 +150,11 @@ class SimRobot(AdapterBase):
         true, mj, (shift, scale) = self.true_scene(layout)
         delay = 0
         if self.perturb:
-            k = jax.random.fold_in(_scene_key(layout, self.seed + 1), self.executions)
+            k = jax.random.fold_in(_scene_key(layout, self.seed + 1), _id_int(execution_id))
             delay = int(jax.random.randint(k, (), 0, self.max_delay_steps + 1))
-        self.executions += 1
-        res = rollout_c(self.task, true, jnp.asarray(traj, jnp.float32), self.substeps, mj=mj, ctrl_delay=delay)
+        res = rollout_c(
+            self.task, true, jnp.asarray(traj, jnp.float32), self.substeps, mj=mj, ctrl_delay=delay
+        )
 
         def cam(x):
             return jnp.clip((x - 0.5) * scale + 0.5 + jnp.asarray(shift, x.dtype), 0.0, 1.0)

@@ -11,15 +11,29 @@ same shardings, onto another mesh size, or onto one device.
     checkpoint.save(mngr, step, state)                  # waits until written
     state = checkpoint.restore(mngr, step, abstract_like(state))          # same shardings
     state = checkpoint.restore(mngr, None, abstract_like(state, replicated(mesh)))  # latest
+    state, step = checkpoint.restore_newest(mngr, state, "[align]")   # resume after a crash
+
+Crash consistency: orbax writes a step into `<step>.orbax-checkpoint-tmp-<time>` and renames
+it to `<step>` only when every file is written (its atomic-rename commit), so a process killed
+mid-save leaves a temporary folder that `all_steps` never lists. `restore_newest` covers what
+the commit cannot (a finished step damaged later, e.g. a truncated file): a step that fails to
+restore is reported in one line, moved aside to `<step>.unreadable-<time>` (never deleted, and
+no longer in the way of a new save of that step), and the next older one is tried.
 """
 
 from __future__ import annotations
 
+import sys
+import time
 from pathlib import Path
 
 import jax
 import orbax.checkpoint as ocp
 from jax.sharding import Sharding
+
+
+class CheckpointError(RuntimeError):
+    """A checkpoint folder cannot be used (one-line message naming it)."""
 
 
 def manager(directory: str | Path, keep: int = 3) -> ocp.CheckpointManager:
@@ -72,3 +86,29 @@ def restore(mngr: ocp.CheckpointManager, step: int | None, target):
             f"{mngr.directory}: no checkpoint step {step} (have {sorted(steps)})"
         )
     return mngr.restore(int(step), args=ocp.args.StandardRestore(target))
+
+
+def restore_newest(mngr: ocp.CheckpointManager, target, who: str = "[checkpoint]"):
+    """`(tree, step)` of the newest checkpoint that restores into `target`'s structure, moving
+    unreadable newer ones aside (one line each on stderr); `(target, None)` when none does.
+
+    Raises:
+      CheckpointError: an unreadable step cannot be moved aside.
+    """
+    for step in sorted(mngr.all_steps(), reverse=True):
+        try:
+            return mngr.restore(int(step), args=ocp.args.StandardRestore(target)), int(step)
+        except Exception as e:  # noqa: BLE001 - any failure to read a step: try an older one
+            path = Path(mngr.directory) / str(step)
+            aside = path.with_name(f"{step}.unreadable-{time.strftime('%Y%m%d-%H%M%S')}")
+            try:
+                path.rename(aside)
+            except OSError as err:
+                raise CheckpointError(
+                    f"{path}: unreadable checkpoint ({type(e).__name__}) and cannot move it aside: {err}"
+                ) from e
+            reason = str(e).splitlines()[0][:160] if str(e) else type(e).__name__
+            sys.stderr.write(f"{who} {path}: checkpoint step {step} unreadable ({reason}); "
+                             f"moved to {aside.name}, trying an older one\n")  # fmt: skip
+            mngr.reload()
+    return target, None

@@ -28,6 +28,8 @@ import optax
 import orbax.checkpoint as ocp
 from flax import struct
 
+from cia_jax import fault
+from cia_jax.parallel import checkpoint
 from cia_jax.trajgan.contact import contact_point
 from cia_jax.trajgan.data import Normalizer, fit_normalizer
 from cia_jax.trajgan.model import (
@@ -253,8 +255,7 @@ def train(
             if dataclasses.replace(old, num_steps=0) != dataclasses.replace(config, num_steps=0):
                 raise ValueError(f"{workdir}: holds checkpoints of a different TrajGANConfig")
         cfg_path.write_text(json.dumps(config_to_dict(config)))
-        if manager.latest_step() is not None:
-            state = manager.restore(manager.latest_step(), args=ocp.args.StandardRestore(state))
+        state, _ = checkpoint.restore_newest(manager, state, "[trajgan]")
     n_chunks = config.num_steps // config.chunk
     start = int(state.step) // config.chunk
     t0 = time.perf_counter()
@@ -271,6 +272,7 @@ def train(
                 file=sys.stderr,
                 flush=True,
             )
+        fault.point("gan_chunk")
         if manager is not None and (done % config.checkpoint_every == 0 or done == n_chunks):
             manager.save(done * config.chunk, args=ocp.args.StandardSave(state))
     if manager is not None:

@@ -37,7 +37,7 @@ class FakeRobot:
     def validate(self, traj, confidence=None):
         return SafetyReport(True, [], np.zeros((len(traj), 6)))
 
-    def execute(self, traj, layout=None):
+    def execute(self, traj, layout=None, *, execution_id=None):
         self.sent.append(np.asarray(traj))
         return Execution(priors=_priors(traj), success=False, info={})
 
@@ -109,8 +109,8 @@ def test_classifier_fitness_ranks_the_candidates(learned, tmp_path):
 class FirstFailsRobot(FakeRobot):
     """Its first execution fails and every later one succeeds (the row's booleans then differ)."""
 
-    def execute(self, traj, layout=None):
-        ex = super().execute(traj, layout)
+    def execute(self, traj, layout=None, *, execution_id=None):
+        ex = super().execute(traj, layout, execution_id=execution_id)
         return Execution(priors=ex.priors, success=len(self.sent) > 1, info={})
 
 

@@ -1,0 +1,107 @@
+"""One writer per workdir, and a workdir resumed only by its own config (`experiments.workdir`
+and the `experiments.run` edge): a locked workdir is refused at once, a `kill -9`'d holder
+blocks nobody, another config is refused naming the keys, `--force-new` moves the old one
+aside."""
+
+import dataclasses
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+from experiments.configs import get_config
+from experiments.workdir import WorkdirError, lock, open_run, unlock
+
+HOLD = "import sys, time; from experiments.workdir import lock; lock(sys.argv[1]); print('locked', flush=True); time.sleep(120)"
+
+
+def _holder(work):
+    p = subprocess.Popen([sys.executable, "-c", HOLD, str(work)], stdout=subprocess.PIPE, text=True)
+    assert p.stdout.readline().strip() == "locked"
+    return p
+
+
+def _run(*args, timeout=120):
+    cmd = [sys.executable, "-m", "experiments.run", "grasp", "--quick", *args]
+    t0 = time.monotonic()
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout)
+    return r, time.monotonic() - t0
+
+
+def test_second_run_on_a_locked_workdir_exits_2_at_once(tmp_path):
+    work = tmp_path / "work"
+    holder = _holder(work)
+    try:
+        r, seconds = _run("--workdir", str(work))
+    finally:
+        holder.kill()
+        holder.wait()
+    assert r.returncode == 2, r.stderr
+    assert r.stderr.strip().splitlines() == [
+        f"error: workdir {work} is in use by another run (pid {holder.pid}, lock {work / '.lock'}); "
+        f"wait for it to finish or use another --workdir"
+    ]
+    assert r.stdout == "" and sorted(os.listdir(work)) == [".lock"]  # nothing written
+    assert seconds < 1.5, seconds  # refused before jax is imported (measured: ~0.3 s here)
+
+
+def test_lock_of_a_killed_holder_blocks_nobody(tmp_path):
+    work = tmp_path / "work"
+    holder = _holder(work)
+    with pytest.raises(WorkdirError, match=f"pid {holder.pid}"):
+        lock(work)
+    os.kill(holder.pid, signal.SIGKILL)
+    holder.wait()
+    assert (work / ".lock").exists()  # the stale file stays, and does not matter
+    t0 = time.monotonic()
+    lock(work)
+    assert time.monotonic() - t0 < 1.0
+    assert (work / ".lock").read_text() == f"{os.getpid()}\n"
+    unlock(work)
+
+
+def test_other_config_is_refused_naming_the_keys_and_force_new_moves_it_aside(tmp_path, capsys):
+    work = tmp_path / "work"
+    cfg = dataclasses.asdict(get_config("grasp", quick=True))
+    open_run(work, cfg)
+    (work / "executions.jsonl").write_text('{"id": "t000/init"}\n')
+    unlock(work)
+    open_run(work, {**cfg, "trials": 9})  # more trials extend the same run
+    unlock(work)
+    other = {**cfg, "seed": 3, "cem_population": 16}
+    with pytest.raises(WorkdirError) as e:
+        open_run(work, other)
+    assert str(e.value) == (
+        f"{work} was made with another config (differs in cem_population (32 -> 16), seed (0 -> 3)); "
+        f"resume with the same arguments, use another --workdir, or --force-new to move it aside"
+    )
+    assert json.loads((work / "config.json").read_text())["seed"] == 0  # nothing overwritten
+    unlock(work)
+    open_run(work, other, force_new=True, say=print)
+    (aside,) = [p for p in tmp_path.iterdir() if p.name.startswith("work.old-")]
+    assert (
+        capsys.readouterr().out.strip() == f"[workdir] --force-new: moved the old {work} to {aside}"
+    )
+    assert (aside / "executions.jsonl").read_text() == '{"id": "t000/init"}\n'  # kept, not deleted
+    assert json.loads((aside / "config.json").read_text())["seed"] == 0
+    assert sorted(os.listdir(work)) == [".lock", "config.json"]
+    assert json.loads((work / "config.json").read_text())["seed"] == 3
+    unlock(work)
+
+
+def test_cli_refuses_a_workdir_of_another_config_before_any_work(tmp_path):
+    work = tmp_path / "work"
+    work.mkdir()
+    stored = {**dataclasses.asdict(get_config("grasp", quick=True)), "seed": 5}
+    (work / "config.json").write_text(json.dumps(stored))
+    r, _ = _run("--workdir", str(work))
+    assert r.returncode == 2 and r.stdout == ""
+    assert r.stderr.strip().splitlines() == [
+        f"error: {work} was made with another config (differs in seed (5 -> 0)); resume with the "
+        f"same arguments, use another --workdir, or --force-new to move it aside"
+    ]
+    assert json.loads((work / "config.json").read_text()) == stored
