@@ -9,8 +9,9 @@ those of an uninterrupted run.
   mid-append (a torn last line, as a power loss leaves it) after the learned checkpoints are
   in place, and the real-arm adapter with no controller (`--hardware realman` on a dead port):
   exit 2, one line, no traceback.
-- slow: `experiments.run --quick --trials 2`, 10 seeded kill points covering the priors, both
-  trainings, inversion, mid-TS-CEM, mid-execution, mid-append and 3 timed external kills.
+- slow: `experiments.run --quick --trials 2` killed at 10 seeded points in turn (the priors,
+  both trainings, inversion, mid-TS-CEM, mid-execution, mid-append, 3 timed external kills),
+  each resumed by the next run.
 """
 
 import json
@@ -46,10 +47,12 @@ def _run(cmd, fault=None, timeout=1800):
     return subprocess.run(cmd, capture_output=True, text=True, env=_env(fault), timeout=timeout)
 
 
-def _records(work):
-    """Every execution record without its wall times, in log order."""
+def _records(work, whole_lines=False):
+    """Every execution record without its wall times, in log order (`whole_lines`: only the
+    lines that end with a newline, i.e. not a torn last one)."""
     out = []
-    for line in (work / "executions.jsonl").read_text().splitlines():
+    lines = (work / "executions.jsonl").read_text().split("\n")
+    for line in lines[:-1] if whole_lines else [ln for ln in lines if ln.strip()]:
         rec = json.loads(line)
         rec.pop("seconds", None)
         if isinstance(rec.get("info"), dict):
@@ -60,7 +63,10 @@ def _records(work):
 
 def _results(work):
     res = json.loads((work / "results.json").read_text())
-    return {k: res[k] for k in ("trials", "complete", "success_rate", "per_trial", "config", "inversion_rejected")}
+    return {
+        k: res[k]
+        for k in ("trials", "complete", "success_rate", "per_trial", "config", "inversion_rejected")
+    }
 
 
 def _same_as_reference(ref, work):
@@ -69,25 +75,6 @@ def _same_as_reference(ref, work):
     assert [r["id"] for r in got] == [r["id"] for r in want]
     for a, b in zip(got, want, strict=True):
         assert a == b, f"execution {b['id']} differs after the resume"
-
-
-def _kill_and_resume(ref, work, cmd, fault=None, after_s=None):
-    """Runs `cmd` until the fault (or `after_s` seconds, then SIGKILL), then resumes it to the
-    end; returns the resume's stderr."""
-    if fault is not None:
-        r = _run(cmd, fault)
-        assert r.returncode == -signal.SIGKILL, f"{fault}: rc {r.returncode}\n{r.stderr[-3000:]}"
-    else:
-        p = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=_env())
-        try:
-            p.wait(timeout=after_s)
-        except subprocess.TimeoutExpired:
-            os.kill(p.pid, signal.SIGKILL)
-            p.wait()
-    r = _run(cmd)
-    assert r.returncode == 0, f"resume after {fault or after_s}: rc {r.returncode}\n{r.stderr[-3000:]}"
-    _same_as_reference(ref, work)
-    return r.stderr
 
 
 @pytest.fixture(scope="module")
@@ -120,6 +107,7 @@ def test_killed_mid_append_resumes_to_the_same_records(tiny_reference, tmp_path)
     ) in err.splitlines()
     assert (work / "executions.jsonl").read_bytes().startswith(whole)  # nothing rewritten
     _same_as_reference(tiny_reference, work)
+    assert (work / "results.md").exists() and (work / "results.png").stat().st_size > 5000
 
 
 def test_unreachable_controller_exits_2_with_one_line_and_the_log_intact(tiny_reference, tmp_path):
@@ -130,7 +118,7 @@ def test_unreachable_controller_exits_2_with_one_line_and_the_log_intact(tiny_re
     with socket.socket() as s:  # a port nobody listens on
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
-    cmd = _cmd(work) + ["--hardware", "realman", "--robot-ip", "127.0.0.1", "--robot-port", str(port)]
+    cmd = [*_cmd(work), "--hardware", "realman", "--robot-ip", "127.0.0.1", "--robot-port", str(port)]  # fmt: skip
     r = _run(cmd)
     assert r.returncode == 2, r.stderr[-3000:]
     assert "Traceback" not in r.stderr
@@ -144,29 +132,52 @@ def test_unreachable_controller_exits_2_with_one_line_and_the_log_intact(tiny_re
 
 @pytest.mark.slow
 def test_quick_run_killed_at_10_seeded_points_gives_the_uninterrupted_records(tmp_path):
-    """`--quick --trials 2`: the uninterrupted run, then 10 kills, each resumed to the end on
-    a fresh workdir. Kill points: one per named stage at a seeded pass (counts within what a
-    quick run passes: 12 IAAformer epochs, 6 TrajGAN chunks, 2 inversions, 4 TS-CEM
-    iterations, 30 executions) and 3 timed external SIGKILLs at seeded instants."""
-    ref = tmp_path / "ref"
+    """`--quick --trials 2`: the uninterrupted run, then one workdir killed 10 times, each kill
+    resumed by the next run of the same command, the last to the end. After every kill the log's
+    whole lines are the uninterrupted run's first records; at the end, every record and row is
+    the same. Kill points, in pipeline order, each at a seeded pass within what the run has left:
+    after the priors, an IAAformer epoch (of 12), a TrajGAN chunk (of 6), after an inversion,
+    after a TS-CEM ranking, after an execution, mid-append (half a line written), then 3 genuine
+    external `kill -9` at seeded instants of a resumed run (a kill that lands after the run has
+    finished kills nothing; how many landed is printed)."""
+    ref, work = tmp_path / "ref", tmp_path / "work"
     t0 = time.monotonic()
     r = _run(_cmd(ref, tiny=False, trials=2))
     assert r.returncode == 0, r.stderr[-3000:]
-    duration = time.monotonic() - t0
+    print(f"uninterrupted run: {time.monotonic() - t0:.0f} s")
+    want = _records(ref)
     rng = np.random.default_rng(19)
-    faults = [
-        "priors:1",
-        f"iaa_epoch:{rng.integers(1, 13)}",
-        f"gan_chunk:{rng.integers(1, 7)}",
-        f"inversion:{rng.integers(1, 3)}",
-        f"tscem:{rng.integers(1, 5)}",
-        f"execution:{rng.integers(1, 31)}",
-        f"append:{rng.integers(1, 31)}",
-    ]
-    instants = sorted(float(x) for x in rng.uniform(0.1, 0.9, 3) * duration)
-    for n, point in enumerate(faults + instants):
-        work = tmp_path / f"kill{n}"
+    points = ["priors:1", f"iaa_epoch:{rng.integers(1, 13)}", f"gan_chunk:{rng.integers(1, 7)}",
+              "inversion:1", f"tscem:{rng.integers(1, 3)}", f"execution:{rng.integers(1, 6)}",
+              f"append:{rng.integers(1, 4)}"] + [float(x) for x in rng.uniform(20.0, 120.0, 3)]  # fmt: skip
+    cmd, landed = _cmd(work, tiny=False, trials=2), []
+    for point in points:
+        t1 = time.monotonic()
         if isinstance(point, str):
-            _kill_and_resume(ref, work, _cmd(work, tiny=False, trials=2), fault=point)
+            r = _run(cmd, point)
+            assert r.returncode == -signal.SIGKILL, (
+                f"{point}: rc {r.returncode}\n{r.stderr[-3000:]}"
+            )
+            landed.append(point)
         else:
-            _kill_and_resume(ref, work, _cmd(work, tiny=False, trials=2), after_s=point)
+            p = subprocess.Popen(
+                cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=_env()
+            )
+            try:
+                assert p.wait(timeout=point) == 0  # finished before the kill
+            except subprocess.TimeoutExpired:
+                os.kill(p.pid, signal.SIGKILL)
+                p.wait()
+                landed.append(f"{point:.0f} s")
+        got = _records(work, whole_lines=True) if (work / "executions.jsonl").exists() else []
+        assert got == want[: len(got)], (
+            f"after the kill at {point}: the log is not the reference's prefix"
+        )
+        print(f"killed at {point}: {len(got)} records, {time.monotonic() - t1:.0f} s")
+    r = _run(cmd)
+    assert r.returncode == 0, r.stderr[-3000:]
+    _same_as_reference(ref, work)
+    print(
+        f"kills that landed: {len(landed)} ({', '.join(landed)}); total {time.monotonic() - t0:.0f} s"
+    )
+    assert len(landed) >= 7

@@ -105,3 +105,23 @@ def test_cli_refuses_a_workdir_of_another_config_before_any_work(tmp_path):
         f"same arguments, use another --workdir, or --force-new to move it aside"
     ]
     assert json.loads((work / "config.json").read_text()) == stored
+
+
+@pytest.mark.parametrize("table", ["table1", "table5"])
+def test_tables_refuse_a_task_workdir_another_run_holds(tmp_path, table):
+    holder = _holder(tmp_path / "grasp")
+    try:
+        cmd = [sys.executable, "-m", f"experiments.{table}", "--tasks", "grasp", "--quick"]
+        r = subprocess.run(
+            [*cmd, "--workdir", str(tmp_path)], capture_output=True, text=True, timeout=120
+        )
+    finally:
+        holder.kill()
+        holder.wait()
+    assert r.returncode == 2, r.stderr[-2000:]
+    assert r.stderr.strip().splitlines()[-1] == (
+        f"error: workdir {tmp_path / 'grasp'} is in use by another run (pid {holder.pid}, lock "
+        f"{tmp_path / 'grasp' / '.lock'}); wait for it to finish or use another --workdir"
+    )
+    assert "Traceback" not in r.stderr
+    assert sorted(os.listdir(tmp_path / "grasp")) == [".lock"]
