@@ -50,7 +50,12 @@ def _same_config(path: Path, current: dict, what: str) -> None:
     """Refuses to resume from `path`'s checkpoint when it was written by another config."""
     if not path.exists():
         return
-    stored = json.loads(path.read_text())
+    try:
+        stored = json.loads(path.read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+        raise WorkdirMismatch(
+            f"{path}: not valid JSON ({e}); use --force-new to start over"
+        ) from None
     if json.loads(json.dumps(current)) != stored:
         diff = sorted(
             k

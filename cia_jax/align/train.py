@@ -256,7 +256,9 @@ def train(cfg: TrainConfig, workdir: str | Path, videos: Sequence[Priors]) -> Tr
     """
     workdir = Path(workdir).resolve()
     workdir.mkdir(parents=True, exist_ok=True)
-    (workdir / "config.json").write_text(json.dumps(cfg.to_dict(), indent=1))
+    tmp = workdir / "config.json.tmp"  # a kill mid-write leaves the old file, never half of one
+    tmp.write_text(json.dumps(cfg.to_dict(), indent=1))
+    os.replace(tmp, workdir / "config.json")
     base = jax.random.key(cfg.seed)
     state = init_state(cfg, jax.random.fold_in(base, 0))
     mngr = ocp.CheckpointManager(

@@ -254,7 +254,9 @@ def train(
             old = config_from_dict(json.loads(cfg_path.read_text()))
             if dataclasses.replace(old, num_steps=0) != dataclasses.replace(config, num_steps=0):
                 raise ValueError(f"{workdir}: holds checkpoints of a different TrajGANConfig")
-        cfg_path.write_text(json.dumps(config_to_dict(config)))
+        tmp = cfg_path.with_name("config.json.tmp")  # replaced whole: a kill never halves it
+        tmp.write_text(json.dumps(config_to_dict(config)))
+        tmp.replace(cfg_path)
         state, _ = checkpoint.restore_newest(manager, state, "[trajgan]")
     n_chunks = config.num_steps // config.chunk
     start = int(state.step) // config.chunk
