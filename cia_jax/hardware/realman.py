@@ -27,10 +27,10 @@ Execution of one trajectory (`execute`):
 Reconnect policy. A half-streamed trajectory is never resumed. A state read that fails (the
 one `validate` and `execute` make before anything moves, e.g. after a dropped link) closes the
 SDK handle and connects afresh, up to `reconnect_attempts` times `reconnect_wait_s` apart; the
-next execution then starts over from its approach move. A
-controller that stays unreachable, or that reports an arm error state before any motion,
-raises `ControllerUnavailable` naming the address and the SDK's return code: nothing is
-executed or recorded, and the run can resume once the arm is back.
+next execution then starts over from its approach move. A controller that stays unreachable,
+or that reports an arm error state before any motion, raises `ControllerUnavailable` naming
+the address and the SDK's return code: nothing is executed or recorded, and the run can resume
+once the arm is back.
 
 Recorded robot priors: wrist_pos / wrist_rot from the reported flange pose converted back to
 the anchor-frame tcp; keypoints_2d the tcp projected by the scene camera (`sim.camera`);
@@ -244,6 +244,16 @@ class RealmanRM65(AdapterBase):
         if code != 0:
             raise SafetyError(f"RealmanRM65: {call} returned {code}")
 
+    def _link_check(self, code: int, call: str) -> None:
+        """`_check`, except that a broken-link code is `ControllerUnavailable`."""
+        if code in LINK_CODES:
+            raise ControllerUnavailable(
+                f"RealmanRM65: controller {self.address}: {call} returned {code}",
+                self.address,
+                code,
+            )
+        self._check(code, call)
+
     def connect(self) -> None:
         """Connects, sets the run mode, checks work/tool frames are identity (else refuses)."""
         if self._arm is not None:
@@ -260,16 +270,12 @@ class RealmanRM65(AdapterBase):
             )  # fmt: skip
         self._arm = arm
         try:
-            code = arm.rm_set_arm_run_mode(0 if self.dry_run else 1)
-            if code in LINK_CODES:
-                raise ControllerUnavailable(
-                    f"RealmanRM65: controller {self.address}: rm_set_arm_run_mode returned {code}",
-                    self.address, code,
-                )  # fmt: skip
-            self._check(code, "rm_set_arm_run_mode")
+            self._link_check(
+                arm.rm_set_arm_run_mode(0 if self.dry_run else 1), "rm_set_arm_run_mode"
+            )
             for call in ("rm_get_current_work_frame", "rm_get_current_tool_frame"):
                 code, frame = getattr(arm, call)()
-                self._check(code, call)
+                self._link_check(code, call)
                 if np.any(np.abs(np.asarray(frame["pose"], float)) > 1e-6):
                     raise SafetyError(
                         f"RealmanRM65: {call} is '{frame.get('name', '?')}' with pose "
@@ -301,6 +307,8 @@ class RealmanRM65(AdapterBase):
                 self.connect()
             except ControllerUnavailable as e:
                 code = e.code
+            except SafetyError as e:  # answers, but refuses (run mode, frames): not ready to move
+                raise ControllerUnavailable(str(e), self.address, None) from e
             else:
                 code, state = self._read_state()
                 if code == 0:
