@@ -53,3 +53,36 @@ def test_help():
         and "--data" in r.stdout
         and "--hardware" in r.stdout
     )
+
+
+def test_controller_and_log_failures_exit_2_with_one_line_not_a_traceback(
+    tmp_path, monkeypatch, capsys
+):
+    """What `pipeline.run` raises when the arm or the disk fails is one `error:` line and exit 2
+    (the real thing, end to end: tests/e2e/test_crash_resume.py, tests/hardware)."""
+    from cia_jax.adapt.log import LogError
+    from cia_jax.hardware.base import ControllerUnavailable
+    from experiments import pipeline, run
+
+    unreachable = ControllerUnavailable(
+        "RealmanRM65: controller 10.0.0.9:8080 unreachable: rm_get_current_arm_state returned -2 "
+        "after 3 reconnects", "10.0.0.9:8080", -2,
+    )  # fmt: skip
+    full = LogError(
+        f"{tmp_path}/executions.jsonl: cannot append execution 't000/init': No space left on device"
+    )
+    monkeypatch.setattr(run, "load_or_generate_priors", lambda cfg, data: ([], "no priors"))
+    monkeypatch.setattr(run, "summarize", lambda priors: "")
+    for n, (exc, line) in enumerate([
+        (unreachable, f"error: {unreachable}; the log is intact: run the same command again once the arm is back"),
+        (full, f"error: {full}"),
+        (OSError(28, "No space left on device", "results.json.tmp"),
+         "error: results.json.tmp: No space left on device; the last complete state is kept"),
+    ]):  # fmt: skip
+
+        def fail(*a, exc=exc, **k):
+            raise exc
+
+        monkeypatch.setattr(pipeline, "run", fail)
+        assert run.main(["grasp", "--quick", "--workdir", str(tmp_path / f"w{n}")]) == 2
+        assert capsys.readouterr().err.strip().splitlines() == [line]

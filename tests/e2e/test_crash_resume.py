@@ -7,8 +7,10 @@ those of an uninterrupted run.
 
 - default suite: the tiny config (`tests.e2e.tiny_run`, `experiments.run` itself), one kill
   mid-append (a torn last line, as a power loss leaves it) after the learned checkpoints are
-  in place, and the real-arm adapter with no controller (`--hardware realman` on a dead port):
-  exit 2, one line, no traceback.
+  in place.
+- slow: the real-arm adapter with no controller (`--hardware realman` on a dead port, after the
+  tiny learning stage): exit 2, one line, no traceback (`tests/test_run_cli.py` checks the
+  same exit in-process, in the default suite).
 - slow: `experiments.run --quick --trials 2` killed at 10 seeded points in turn (the priors,
   both trainings, inversion, mid-TS-CEM, mid-execution, mid-append, 3 timed external kills),
   each resumed by the next run.
@@ -110,6 +112,7 @@ def test_killed_mid_append_resumes_to_the_same_records(tiny_reference, tmp_path)
     assert (work / "results.md").exists() and (work / "results.png").stat().st_size > 5000
 
 
+@pytest.mark.slow
 def test_unreachable_controller_exits_2_with_one_line_and_the_log_intact(tiny_reference, tmp_path):
     work = tmp_path / "work"
     shutil.copytree(tiny_reference, work)
