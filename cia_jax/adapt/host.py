@@ -30,9 +30,9 @@ the seeds and on recorded rewards, and the adapter's own draws (the simulated ro
 delay) on the execution's id, which `execute` passes along, so a resumed trial replays the same
 plan and the same executions. A controller fault mid-execution (the adapter stopped the arm) is
 recorded as a failed execution with its reason (`rejected`, `fault: true`); a controller that
-cannot be reached raises `ControllerUnavailable` out of the trial, recording nothing. A trial whose last
-policy is recorded is finished: its row is read from the log without simulating anything
-(`recorded_trial`), so a table over finished runs is assembled in minutes.
+cannot be reached raises `ControllerUnavailable` out of the trial, recording nothing. A trial
+whose last policy is recorded is finished: its row is read from the log without simulating
+anything (`recorded_trial`), so a table over finished runs is assembled in minutes.
 """
 
 from __future__ import annotations
