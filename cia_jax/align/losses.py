@@ -284,23 +284,41 @@ def total_loss(
 
 
 # --- the fused kernel: forward with saved softmaxes, hand-derived backward -------------------
+#
+# Per pair (K = M + N + Ma + Mo keys), the products are, forward:
+#   s = n_i @ keys^T            [M, D] x [D, K]   every similarity block (TCC, HIC, monotonic)
+#   u = alpha @ z_j             [M, N] x [N, D]   soft nearest neighbours (only for |u|)
+#   w = (alpha |z_j|) @ s_ij^T  [M, N] x [N, M]   the cycle back, through the similarities
+# and backward:
+#   d_a  = d_w @ s_ij           [M, M] x [M, N]
+#   d_s_ij += d_w^T @ a         [M, M] x [M, N]
+#   v    = u @ z_j^T            [M, D] x [D, N]   (through |u|)
+#   d_zj += alpha^T @ d_u       [N, M] x [M, D]   (through |u|)
+#   d n_i = [d_s_ii + d_s_ii^T, d_s_rest] @ keys  [M, K] x [K, D]
+#   d keys_rest = d_s_rest^T @ n_i                [K - M, M] x [M, D]
+# The cycle back `z_hat @ n_i^T` needs no D-wide product: `z_j = n_j |z_j|`, so
+# `u @ n_i^T = (alpha * |z_j|) @ (n_j @ n_i^T) = (alpha * |z_j|) @ s_ij^T`, an `N`-deep product
+# of matrices the similarity pass already holds, and its backward stays in `[M, N]` space.
 
 
 def _fused_fwd(z_i, z_j, z_a, z_o, mask_i, mask_j, t):
-    """The three losses of one pair and the residuals of `_fused_bwd` (same formulas as
+    """The three losses of one pair and the residuals of `_fused_bwd` (same values as
     `pair_sims` and the `*_from_sims` functions)."""
     m, n = z_i.shape[0], z_j.shape[0]
     zall = jnp.concatenate([z_i, z_j, z_a, z_o], axis=0)  # keys: i, j, action-aug, object-aug
-    r = jax.lax.rsqrt(jnp.sum(zall * zall, axis=-1, keepdims=True) + EPS)
+    r = jax.lax.rsqrt(jnp.sum(zall * zall, axis=-1, keepdims=True) + EPS)  # [K, 1]
     keys = zall * r
     ni = keys[:m]
     s = ni @ keys.T  # [M, K]
-    l_ij = jnp.where(mask_j[None, :], s[:, m : m + n] / t, _NEG)
-    alpha = jnp.exp(l_ij - jax.nn.logsumexp(l_ij, axis=-1)[:, None])
+    s_ij = s[:, m : m + n]
+    l_ij = jnp.where(mask_j[None, :], s_ij / t, _NEG)
+    alpha = jnp.exp(l_ij - jax.nn.logsumexp(l_ij, axis=-1)[:, None])  # 0 on padded frames
+    nrm_j = 1.0 / r[m : m + n, 0]  # |z_j| (with the epsilon): z_j = n_j * nrm_j
     u = alpha @ z_j  # soft nearest neighbours (Eq. 3.6), unnormalised
-    ru = jax.lax.rsqrt(jnp.sum(u * u, axis=-1, keepdims=True) + EPS)
-    zh = u * ru
-    rr = zh @ ni.T  # [M, M]
+    ru = jax.lax.rsqrt(jnp.sum(u * u, axis=-1) + EPS)  # [M]
+    a = alpha * nrm_j[None, :]
+    w = a @ s_ij.T  # [M, M] = u @ n_i^T
+    rr = ru[:, None] * w  # sim(z_hat[m], z_i[k])
     tl = jnp.where(mask_i[None, :], rr / t, _NEG)
     lse_t = jax.nn.logsumexp(tl, axis=-1)
     fi = mask_i.astype(z_i.dtype)
@@ -322,8 +340,8 @@ def _fused_fwd(z_i, z_j, z_a, z_o, mask_i, mask_j, t):
     last = jnp.max(jnp.where(mask_i, jnp.arange(m), 0))
     den = jnp.maximum(jnp.sum(fi) - 1.0, 1.0)
     x = (mi[first] - mi[last]) / den
-    res = (z_j, r, keys, s, alpha, ru, zh, rr, tl, lse_t, q, keep, lse_q, n_star, k, first, last,
-           den, x, c, fi, mask_i, mask_j, t)  # fmt: skip
+    res = (z_j, r, keys, s, alpha, a, u, ru, w, rr, tl, lse_t, q, keep, lse_q, n_star, k,
+           first, last, den, x, c, fi, mask_i, mask_j, t)  # fmt: skip
     return (tcc, hic, jax.nn.relu(x)), res
 
 
@@ -334,19 +352,27 @@ def _fused_parts(z_i, z_j, z_a, z_o, mask_i, mask_j, t):
 
 
 def _fused_bwd(res, g):
-    (z_j, r, keys, s, alpha, ru, zh, rr, tl, lse_t, q, keep, lse_q, n_star, k, first, last,
+    (z_j, r, keys, s, alpha, a, u, ru, w, rr, tl, lse_t, q, keep, lse_q, n_star, k, first, last,
      den, x, c, fi, mask_i, mask_j, t) = res  # fmt: skip
     g_tcc, g_hic, g_mon = g
-    m, n = zh.shape[0], z_j.shape[0]
+    m, n = tl.shape[0], z_j.shape[0]
     ni = keys[:m]
+    s_ij = s[:, m : m + n]
     # TCC: d ce[m] / d tl[m, :] = softmax(tl[m]) - e_m; masked columns carry nothing.
     dce = (g_tcc * c) * fi
     d_tl = dce[:, None] * (jnp.exp(tl - lse_t[:, None]) - jnp.eye(m, dtype=tl.dtype))
-    g_r = jnp.where(mask_i[None, :], d_tl, 0.0) / t  # cotangent of rr = zh @ ni^T
-    d_zh = g_r @ ni
-    d_u = ru * (d_zh - zh * jnp.sum(zh * d_zh, axis=-1, keepdims=True))  # through normalize
-    d_alpha = d_u @ z_j.T
-    d_zj_direct = alpha.T @ d_u
+    g_r = jnp.where(mask_i[None, :], d_tl, 0.0) / t  # cotangent of rr = ru * w
+    d_w = ru[:, None] * g_r
+    d_ru = jnp.sum(g_r * w, axis=-1)  # [M]
+    # w = a @ s_ij^T with a = alpha * |z_j|: both cotangents stay in [M, N].
+    d_a = d_w @ s_ij
+    d_sij_cycle = d_w.T @ a
+    d_alpha = d_a / r[m : m + n, 0][None, :]
+    d_nrm_j = jnp.sum(d_a * alpha, axis=0)  # [N], cotangent of |z_j|
+    # ru = rsqrt(|u|^2 + eps), u = alpha @ z_j: d u = -ru^3 d_ru u.
+    cu = -(ru * ru * ru) * d_ru
+    d_alpha = d_alpha + cu[:, None] * (u @ z_j.T)
+    d_zj_direct = alpha.T @ (cu[:, None] * u) + (d_nrm_j * r[m : m + n, 0])[:, None] * z_j
     # Monotonic: relu((MI[first] - MI[last]) / den), MI = alpha @ k.
     dx = g_mon * (x > 0).astype(x.dtype) / den
     d_mi = jnp.zeros((m,), x.dtype).at[first].add(dx).at[last].add(-dx)
@@ -359,14 +385,13 @@ def _fused_bwd(res, g):
     d_q = dl[:, None] * jnp.where(keep, jnp.exp(q - lse_q[:, None]), 0.0)
     is_pos = (jnp.arange(n)[None, :] == n_star[:, None]) & mask_j[None, :]
     d_lij = d_lij - jnp.where(is_pos, dl[:, None], 0.0)
-    d_s = d_q.at[:, m : m + n].add(d_lij) / t  # cotangent of s
-    d_t = -(jnp.sum(d_s * s) + jnp.sum(g_r * rr)) / t  # every logit is (product) / t
-    # s = ni @ keys^T with ni = keys[:m] (the s_ii block is symmetric), rr = zh @ ni^T:
-    # d ni = [d_s_ii + d_s_ii^T, d_s_rest, g_r^T] @ [keys; zh]; d keys_rest = d_s_rest^T @ ni.
+    d_logit = d_q.at[:, m : m + n].add(d_lij) / t  # cotangent of s through the logits s / t
+    d_t = -(jnp.sum(d_logit * s) + jnp.sum(g_r * rr)) / t  # every logit is (product) / t
+    d_s = d_logit.at[:, m : m + n].add(d_sij_cycle)
+    # s = ni @ keys^T with ni = keys[:m] (the s_ii block is symmetric):
+    # d ni = [d_s_ii + d_s_ii^T, d_s_rest] @ keys; d keys_rest = d_s_rest^T @ ni.
     d_ii = d_s[:, :m]
-    d_ni = jnp.concatenate([d_ii + d_ii.T, d_s[:, m:], g_r.T], axis=1) @ jnp.concatenate(
-        [keys, zh], axis=0
-    )
+    d_ni = jnp.concatenate([d_ii + d_ii.T, d_s[:, m:]], axis=1) @ keys
     d_keys = jnp.concatenate([d_ni, d_s[:, m:].T @ ni], axis=0)
     d_zall = r * (d_keys - keys * jnp.sum(keys * d_keys, axis=-1, keepdims=True))
     d_zi, d_zj = d_zall[:m], d_zall[m : m + n] + d_zj_direct
