@@ -321,6 +321,7 @@ def _fused_fwd(z_i, z_j, z_a, z_o, mask_i, mask_j, t):
     rr = ru[:, None] * w  # sim(z_hat[m], z_i[k])
     tl = jnp.where(mask_i[None, :], rr / t, _NEG)
     lse_t = jax.nn.logsumexp(tl, axis=-1)
+    p_t = jnp.exp(tl - lse_t[:, None])  # TCC's softmax, reused by the backward
     fi = mask_i.astype(z_i.dtype)
     c = 1.0 / jnp.maximum(jnp.sum(fi), 1.0)
     tcc = jnp.sum((lse_t - jnp.diagonal(tl)) * fi) * c
@@ -333,6 +334,7 @@ def _fused_fwd(z_i, z_j, z_a, z_o, mask_i, mask_j, t):
     )  # fmt: skip
     q = jnp.where(keep, s / t, _NEG)
     lse_q = jax.nn.logsumexp(q, axis=-1)
+    p_q = jnp.exp(q - lse_q[:, None])  # HIC's softmax over the negatives (0 elsewhere)
     hic = jnp.sum((lse_q - pos) * fi) * c
     k = jnp.cumsum(mask_j.astype(z_j.dtype))
     mi = jnp.sum(alpha * k[None, :], axis=-1)
@@ -340,8 +342,8 @@ def _fused_fwd(z_i, z_j, z_a, z_o, mask_i, mask_j, t):
     last = jnp.max(jnp.where(mask_i, jnp.arange(m), 0))
     den = jnp.maximum(jnp.sum(fi) - 1.0, 1.0)
     x = (mi[first] - mi[last]) / den
-    res = (z_j, r, keys, s, alpha, a, u, ru, w, rr, tl, lse_t, q, keep, lse_q, n_star, k,
-           first, last, den, x, c, fi, mask_i, mask_j, t)  # fmt: skip
+    res = (z_j, r, keys, s, alpha, a, u, ru, w, rr, p_t, p_q, n_star, k, first, last, den, x,
+           c, fi, mask_i, mask_j, t)  # fmt: skip
     return (tcc, hic, jax.nn.relu(x)), res
 
 
@@ -351,28 +353,34 @@ def _fused_parts(z_i, z_j, z_a, z_o, mask_i, mask_j, t):
     return _fused_fwd(z_i, z_j, z_a, z_o, mask_i, mask_j, t)[0]
 
 
+def _norm_bwd(r, nz, g):
+    """Cotangent of `z` from that of `nz = z * r` (`r = rsqrt(|z|^2 + eps)`, rows)."""
+    return r * (g - nz * jnp.sum(nz * g, axis=-1, keepdims=True))
+
+
 def _fused_bwd(res, g):
-    (z_j, r, keys, s, alpha, a, u, ru, w, rr, tl, lse_t, q, keep, lse_q, n_star, k, first, last,
-     den, x, c, fi, mask_i, mask_j, t) = res  # fmt: skip
+    (z_j, r, keys, s, alpha, a, u, ru, w, rr, p_t, p_q, n_star, k, first, last, den, x, c, fi,
+     mask_i, mask_j, t) = res  # fmt: skip
     g_tcc, g_hic, g_mon = g
-    m, n = tl.shape[0], z_j.shape[0]
+    m, n = p_t.shape[0], z_j.shape[0]
     ni = keys[:m]
     s_ij = s[:, m : m + n]
     # TCC: d ce[m] / d tl[m, :] = softmax(tl[m]) - e_m; masked columns carry nothing.
     dce = (g_tcc * c) * fi
-    d_tl = dce[:, None] * (jnp.exp(tl - lse_t[:, None]) - jnp.eye(m, dtype=tl.dtype))
+    d_tl = dce[:, None] * (p_t - jnp.eye(m, dtype=p_t.dtype))
     g_r = jnp.where(mask_i[None, :], d_tl, 0.0) / t  # cotangent of rr = ru * w
     d_w = ru[:, None] * g_r
     d_ru = jnp.sum(g_r * w, axis=-1)  # [M]
     # w = a @ s_ij^T with a = alpha * |z_j|: both cotangents stay in [M, N].
     d_a = d_w @ s_ij
     d_sij_cycle = d_w.T @ a
-    d_alpha = d_a / r[m : m + n, 0][None, :]
+    r_j = r[m : m + n, 0]
+    d_alpha = d_a / r_j[None, :]
     d_nrm_j = jnp.sum(d_a * alpha, axis=0)  # [N], cotangent of |z_j|
     # ru = rsqrt(|u|^2 + eps), u = alpha @ z_j: d u = -ru^3 d_ru u.
     cu = -(ru * ru * ru) * d_ru
     d_alpha = d_alpha + cu[:, None] * (u @ z_j.T)
-    d_zj_direct = alpha.T @ (cu[:, None] * u) + (d_nrm_j * r[m : m + n, 0])[:, None] * z_j
+    d_zj_direct = alpha.T @ (cu[:, None] * u) + (d_nrm_j * r_j)[:, None] * z_j
     # Monotonic: relu((MI[first] - MI[last]) / den), MI = alpha @ k.
     dx = g_mon * (x > 0).astype(x.dtype) / den
     d_mi = jnp.zeros((m,), x.dtype).at[first].add(dx).at[last].add(-dx)
@@ -382,20 +390,22 @@ def _fused_bwd(res, g):
     d_lij = jnp.where(mask_j[None, :], d_lij, 0.0)
     # HIC: logsumexp over the kept negatives minus the positive logit at n*.
     dl = (g_hic * c) * fi
-    d_q = dl[:, None] * jnp.where(keep, jnp.exp(q - lse_q[:, None]), 0.0)
     is_pos = (jnp.arange(n)[None, :] == n_star[:, None]) & mask_j[None, :]
     d_lij = d_lij - jnp.where(is_pos, dl[:, None], 0.0)
-    d_logit = d_q.at[:, m : m + n].add(d_lij) / t  # cotangent of s through the logits s / t
-    d_t = -(jnp.sum(d_logit * s) + jnp.sum(g_r * rr)) / t  # every logit is (product) / t
-    d_s = d_logit.at[:, m : m + n].add(d_sij_cycle)
-    # s = ni @ keys^T with ni = keys[:m] (the s_ii block is symmetric):
-    # d ni = [d_s_ii + d_s_ii^T, d_s_rest] @ keys; d keys_rest = d_s_rest^T @ ni.
-    d_ii = d_s[:, :m]
-    d_ni = jnp.concatenate([d_ii + d_ii.T, d_s[:, m:]], axis=1) @ keys
-    d_keys = jnp.concatenate([d_ni, d_s[:, m:].T @ ni], axis=0)
-    d_zall = r * (d_keys - keys * jnp.sum(keys * d_keys, axis=-1, keepdims=True))
-    d_zi, d_zj = d_zall[:m], d_zall[m : m + n] + d_zj_direct
-    d_za, d_zo = d_zall[m + n : 2 * m + n], d_zall[2 * m + n :]
+    d_q = dl[:, None] * p_q
+    # Every logit is (product) / t.
+    d_t = -((jnp.sum(d_q * s) + jnp.sum(d_lij * s_ij)) / t + jnp.sum(g_r * rr)) / t
+    d_s = jnp.concatenate(
+        [d_q[:, :m], d_q[:, m : m + n] + d_lij + t * d_sij_cycle, d_q[:, m + n :]], axis=1
+    ) / t  # fmt: skip
+    # s = ni @ keys^T with ni = keys[:m]: d ni = d_s @ keys (as the query) plus the key-side
+    # rows of d_s^T @ ni; every key's cotangent, its own rows included, in one product each.
+    d_keys = d_s.T @ ni  # [K, D]
+    d_ni = d_s @ keys + d_keys[:m]
+    d_zi = _norm_bwd(r[:m], ni, d_ni)
+    d_zj = _norm_bwd(r[m : m + n], keys[m : m + n], d_keys[m : m + n]) + d_zj_direct
+    d_za = _norm_bwd(r[m + n : 2 * m + n], keys[m + n : 2 * m + n], d_keys[m + n : 2 * m + n])
+    d_zo = _norm_bwd(r[2 * m + n :], keys[2 * m + n :], d_keys[2 * m + n :])
     return d_zi, d_zj, d_za, d_zo, None, None, d_t.astype(t.dtype)
 
 
