@@ -306,14 +306,13 @@ def _fused_fwd(z_i, z_j, z_a, z_o, mask_i, mask_j, t):
     `pair_sims` and the `*_from_sims` functions)."""
     m, n = z_i.shape[0], z_j.shape[0]
     zall = jnp.concatenate([z_i, z_j, z_a, z_o], axis=0)  # keys: i, j, action-aug, object-aug
-    r = jax.lax.rsqrt(jnp.sum(zall * zall, axis=-1, keepdims=True) + EPS)  # [K, 1]
-    keys = zall * r
-    ni = keys[:m]
-    s = ni @ keys.T  # [M, K]
+    r = jax.lax.rsqrt(jnp.sum(zall * zall, axis=-1) + EPS)  # [K]
+    # The product of the raw embeddings, scaled afterwards: the unit keys are never formed.
+    s = (z_i @ zall.T) * (r[:m, None] * r[None, :])  # [M, K] cosine similarities
     s_ij = s[:, m : m + n]
     l_ij = jnp.where(mask_j[None, :], s_ij / t, _NEG)
     alpha = jnp.exp(l_ij - jax.nn.logsumexp(l_ij, axis=-1)[:, None])  # 0 on padded frames
-    nrm_j = 1.0 / r[m : m + n, 0]  # |z_j| (with the epsilon): z_j = n_j * nrm_j
+    nrm_j = 1.0 / r[m : m + n]  # |z_j| (with the epsilon): z_j = n_j * nrm_j
     u = alpha @ z_j  # soft nearest neighbours (Eq. 3.6), unnormalised
     ru = jax.lax.rsqrt(jnp.sum(u * u, axis=-1) + EPS)  # [M]
     a = alpha * nrm_j[None, :]
@@ -342,8 +341,8 @@ def _fused_fwd(z_i, z_j, z_a, z_o, mask_i, mask_j, t):
     last = jnp.max(jnp.where(mask_i, jnp.arange(m), 0))
     den = jnp.maximum(jnp.sum(fi) - 1.0, 1.0)
     x = (mi[first] - mi[last]) / den
-    res = (z_j, r, keys, s, alpha, a, u, ru, w, rr, p_t, p_q, n_star, k, first, last, den, x,
-           c, fi, mask_i, mask_j, t)  # fmt: skip
+    res = (zall, r, s, alpha, a, u, ru, w, rr, p_t, p_q, n_star, k, first, last, den, x, c,
+           fi, mask_i, mask_j, t)  # fmt: skip
     return (tcc, hic, jax.nn.relu(x)), res
 
 
@@ -353,17 +352,12 @@ def _fused_parts(z_i, z_j, z_a, z_o, mask_i, mask_j, t):
     return _fused_fwd(z_i, z_j, z_a, z_o, mask_i, mask_j, t)[0]
 
 
-def _norm_bwd(r, nz, g):
-    """Cotangent of `z` from that of `nz = z * r` (`r = rsqrt(|z|^2 + eps)`, rows)."""
-    return r * (g - nz * jnp.sum(nz * g, axis=-1, keepdims=True))
-
-
 def _fused_bwd(res, g):
-    (z_j, r, keys, s, alpha, a, u, ru, w, rr, p_t, p_q, n_star, k, first, last, den, x, c, fi,
+    (zall, r, s, alpha, a, u, ru, w, rr, p_t, p_q, n_star, k, first, last, den, x, c, fi,
      mask_i, mask_j, t) = res  # fmt: skip
     g_tcc, g_hic, g_mon = g
-    m, n = p_t.shape[0], z_j.shape[0]
-    ni = keys[:m]
+    m, n = p_t.shape[0], alpha.shape[1]
+    z_i, z_j = zall[:m], zall[m : m + n]
     s_ij = s[:, m : m + n]
     # TCC: d ce[m] / d tl[m, :] = softmax(tl[m]) - e_m; masked columns carry nothing.
     dce = (g_tcc * c) * fi
@@ -374,13 +368,13 @@ def _fused_bwd(res, g):
     # w = a @ s_ij^T with a = alpha * |z_j|: both cotangents stay in [M, N].
     d_a = d_w @ s_ij
     d_sij_cycle = d_w.T @ a
-    r_j = r[m : m + n, 0]
+    r_j = r[m : m + n]
     d_alpha = d_a / r_j[None, :]
     d_nrm_j = jnp.sum(d_a * alpha, axis=0)  # [N], cotangent of |z_j|
     # ru = rsqrt(|u|^2 + eps), u = alpha @ z_j: d u = -ru^3 d_ru u.
     cu = -(ru * ru * ru) * d_ru
     d_alpha = d_alpha + cu[:, None] * (u @ z_j.T)
-    d_zj_direct = alpha.T @ (cu[:, None] * u) + (d_nrm_j * r_j)[:, None] * z_j
+    d_zj_direct = alpha.T @ (cu[:, None] * u)  # (and d_nrm_j, folded in below)
     # Monotonic: relu((MI[first] - MI[last]) / den), MI = alpha @ k.
     dx = g_mon * (x > 0).astype(x.dtype) / den
     d_mi = jnp.zeros((m,), x.dtype).at[first].add(dx).at[last].add(-dx)
@@ -398,14 +392,19 @@ def _fused_bwd(res, g):
     d_s = jnp.concatenate(
         [d_q[:, :m], d_q[:, m : m + n] + d_lij + t * d_sij_cycle, d_q[:, m + n :]], axis=1
     ) / t  # fmt: skip
-    # s = ni @ keys^T with ni = keys[:m]: d ni = d_s @ keys (as the query) plus the key-side
-    # rows of d_s^T @ ni; every key's cotangent, its own rows included, in one product each.
-    d_keys = d_s.T @ ni  # [K, D]
-    d_ni = d_s @ keys + d_keys[:m]
-    d_zi = _norm_bwd(r[:m], ni, d_ni)
-    d_zj = _norm_bwd(r[m : m + n], keys[m : m + n], d_keys[m : m + n]) + d_zj_direct
-    d_za = _norm_bwd(r[m + n : 2 * m + n], keys[m + n : 2 * m + n], d_keys[m + n : 2 * m + n])
-    d_zo = _norm_bwd(r[2 * m + n :], keys[2 * m + n :], d_keys[2 * m + n :])
+    # s = (z_i @ zall^T) * r_i r^T, r = rsqrt(|z|^2 + eps), z_i = zall[:m]: the raw product's
+    # cotangent is d_s scaled; through r, d z[k] gets -r[k]^2 (sum of d_s * s over the products
+    # z[k] takes part in) z[k]: as a key (column sums) and, for frames of i, as a query (rows).
+    ds_s = d_s * s
+    e = jnp.sum(ds_s, axis=0).at[:m].add(jnp.sum(ds_s, axis=1))  # [K]
+    coef = -(r * r) * e  # [K]
+    coef = coef.at[m : m + n].add(d_nrm_j * r_j)  # |z_j| = 1 / r_j in the cycle back
+    d_raw = d_s * (r[:m, None] * r[None, :])
+    d_key = d_raw.T @ z_i  # [K, D], every key's cotangent, the rows of i included
+    d_zi = d_raw @ zall + d_key[:m] + coef[:m, None] * z_i
+    d_rest = d_key[m:] + coef[m:, None] * zall[m:]
+    d_zj = d_rest[:n] + d_zj_direct
+    d_za, d_zo = d_rest[n : n + m], d_rest[n + m :]
     return d_zi, d_zj, d_za, d_zo, None, None, d_t.astype(t.dtype)
 
 
