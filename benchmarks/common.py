@@ -33,11 +33,52 @@ GPU_PEAKS = {
 }
 
 
-def cpu_peaks() -> dict:
-    """Theoretical CPU peaks: cores x GHz x 2 AVX-512 FMA units x 16 fp32 lanes x 2 flops.
+# fp32 flop per cycle per core by the widest vector ISA in /proc/cpuinfo's flags: two FMA
+# pipes of that width (2 pipes x lanes x 2 flop). AVX-512 counts 2 x 16 lanes (Intel server
+# cores with two 512-bit FMA units; on one-unit or double-pumped parts the real peak is half);
+# AVX2 with FMA 2 x 8 lanes (Haswell and later, AMD Zen); SSE without FMA one 4-lane add and
+# one 4-lane multiply per cycle.
+VECTOR_ISAS = (
+    ("avx512f", 16, 64.0, "2 AVX-512 FMA units x 16 fp32 lanes x 2 flop"),
+    ("avx2", 8, 32.0, "2 AVX2 FMA units x 8 fp32 lanes x 2 flop"),
+    ("sse2", 4, 8.0, "one SSE add + one SSE multiply x 4 fp32 lanes"),
+)
 
-    The bandwidth (bytes/s) is measured (a large numpy copy), since the datasheet of a
-    shared virtual machine says nothing useful about it.
+
+def vector_isa(flags: set[str] | frozenset[str]) -> dict:
+    """The widest fp32 vector ISA among the CPU `flags` (`/proc/cpuinfo`) and its flop/cycle.
+
+    AVX2 counts as FMA-capable only with the `fma` flag; without it, AVX2 is scored like SSE
+    width x 2 (one add + one multiply of 8 lanes).
+
+    Returns:
+      `{"isa", "fp32_lanes", "flop_per_cycle", "basis"}`.
+    """
+    for isa, lanes, per_cycle, basis in VECTOR_ISAS:
+        if isa in flags:
+            if isa == "avx2" and "fma" not in flags:
+                per_cycle, basis = 16.0, "AVX2 without FMA: one add + one multiply x 8 lanes"
+            return {"isa": isa, "fp32_lanes": lanes, "flop_per_cycle": per_cycle, "basis": basis}
+    return {"isa": "scalar", "fp32_lanes": 1, "flop_per_cycle": 2.0, "basis": "no SIMD flags"}
+
+
+def cpu_flags(path: str = "/proc/cpuinfo") -> frozenset[str]:
+    """The `flags` of the first processor in `path` (empty where the file is absent)."""
+    with contextlib.suppress(OSError), open(path) as f:
+        for line in f:
+            if line.startswith("flags"):
+                return frozenset(line.split(":", 1)[1].split())
+    return frozenset()
+
+
+def cpu_peaks() -> dict:
+    """Theoretical CPU peak: cores x GHz x the flop/cycle of the detected vector ISA.
+
+    The ISA comes from `/proc/cpuinfo`'s flags (`vector_isa`), the clock from its `cpu MHz`
+    (the current clock the kernel reports, not a boost clock). CPUs have no TF32 and these
+    have no bf16 FMA, so the `tf32` and `bf16` peaks equal the fp32 one. The bandwidth
+    (bytes/s) is measured (a large numpy copy), since the datasheet of a shared virtual
+    machine says nothing useful about it.
     """
     cores = len(os.sched_getaffinity(0))
     ghz = 2.6
@@ -46,6 +87,7 @@ def cpu_peaks() -> dict:
             if line.startswith("cpu MHz"):
                 ghz = float(line.split(":")[1]) / 1000.0
                 break
+    vec = vector_isa(cpu_flags())
     x = np.ones(32 * 2**20, np.float32)  # 128 MiB
     y = np.empty_like(x)
     best = float("inf")
@@ -53,10 +95,15 @@ def cpu_peaks() -> dict:
         t0 = time.perf_counter()
         np.copyto(y, x)
         best = min(best, time.perf_counter() - t0)
+    fp32 = cores * ghz * 1e9 * vec["flop_per_cycle"]
     return {
-        "fp32": cores * ghz * 1e9 * 2 * 16 * 2,
+        "fp32": fp32,
+        "tf32": fp32,
+        "bf16": fp32,
         "bytes_per_s": 2 * x.nbytes / best,
-        "note": f"{cores} cores x {ghz:.2f} GHz x 64 fp32 flop/cycle (2 AVX-512 FMA); "
+        "vector_isa": vec,
+        "note": f"{cores} cores x {ghz:.2f} GHz x {vec['flop_per_cycle']:.0f} fp32 flop/cycle "
+        f"({vec['basis']}; {vec['isa']} detected in /proc/cpuinfo); tf32 and bf16 = fp32; "
         "bandwidth = measured numpy copy (read + write) of 128 MiB",
     }
 
@@ -112,6 +159,7 @@ def device_info() -> dict:
         "numpy": np.__version__,
         "time_utc": time.strftime("%Y-%m-%dT%H:%M:%SZ", time.gmtime()),
         "allocator": dict(_ALLOCATOR),
+        "cpu_vector_isa": vector_isa(cpu_flags())["isa"],
     }
     with contextlib.suppress(OSError), open("/proc/cpuinfo") as f:
         for line in f:

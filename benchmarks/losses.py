@@ -17,6 +17,13 @@ losses or gradients written). The fraction of roofline is
 `max(flops / peak_flops, bytes / peak_bw) / measured_time`; the peaks are in the JSON.
 
     python -m benchmarks.losses [--quick | --short] [--out DIR] [--budget-s S] [--rounds R]
+                                [--gpu-grid] [--batches B ...] [--lengths M ...]
+
+The GPU rows (`gpu_rows`): `total_loss` in fp32 (true fp32 products), TF32 (JAX DEFAULT
+precision, torch `allow_tf32`) and bf16 inputs, forward and forward+backward, at
+B = 4096 and 16,384 pairs and M = N = 64 and 128. They are added to the grid when JAX's
+backend is a GPU; `--gpu-grid` times only them, on any backend (on a CPU, TF32 is plain
+fp32), and `--batches` / `--lengths` replace their sizes (a CPU smoke test uses tiny ones).
 """
 
 from __future__ import annotations
@@ -52,8 +59,8 @@ def _pair_fn(name: str, impl: str = "auto"):
 
 
 def other_impl() -> str:
-    """The `total_loss` gradient implementation that `impl="auto"` does not pick."""
-    return "fused"
+    """The `total_loss` implementation that `impl="auto"` does not pick on this backend."""
+    return "autodiff" if L.auto_impl() == "fused" else "fused"
 
 
 def jax_fn(name: str, mode: str, impl: str = "auto"):
@@ -181,7 +188,7 @@ def bench_one(name, mode, b, m, dtype, *, device, torch_ok, compile_it, numpy_it
         common.block(g(*zs))
         impls[f"jax_{alt}"] = (lambda: g(*zs), common.block)
     row = {"loss": name, "mode": mode, "B": b, "M": m, "N": m, "D": D, "dtype": dtype,
-           "precision": precision, "jax_first_call_s": compile_s}  # fmt: skip
+           "precision": precision, "jax_impl": L.auto_impl(), "jax_first_call_s": compile_s}  # fmt: skip
     if torch_ok:
         timpls, touts = _torch_impls(name, mode, xs, device, dtype, compile_it)
         row["max_abs_diff_vs_torch"] = _check(name, mode, dtype, jout, touts["torch_eager"][0])
@@ -222,6 +229,19 @@ def bench_one(name, mode, b, m, dtype, *, device, torch_ok, compile_it, numpy_it
     return row
 
 
+GPU_BATCHES = (4096, 16384)
+GPU_LENGTHS = (64, 128)
+GPU_DTYPES = ("float32", "tf32", "bfloat16")
+
+
+def gpu_rows(batches=GPU_BATCHES, lengths=GPU_LENGTHS):
+    """`(name, mode, B, M, dtype, torch_compile?)` of the GPU rows: `total_loss`, fp32 / TF32 /
+    bf16, both modes; torch.compile on the first (smallest B, M) fp32 pair of rows."""
+    first = (min(batches), min(lengths))
+    for b, m, dtype, mode in itertools.product(batches, lengths, GPU_DTYPES, ("fwd+bwd", "fwd")):
+        yield "total", mode, b, m, dtype, dtype == "float32" and (b, m) == first
+
+
 def grid(quick: bool, gpu: bool, short: bool = False):
     """Configurations `(name, mode, B, M, dtype, torch_compile?)`, most important first.
 
@@ -240,10 +260,6 @@ def grid(quick: bool, gpu: bool, short: bool = False):
                 yield name, mode, big, 64, "float32", False
         for m in (32, 128):
             yield "total", "fwd+bwd", big, m, "float32", False
-        if gpu:
-            for dtype in ("bfloat16", "tf32"):
-                for mode in ("fwd+bwd", "fwd"):
-                    yield "total", mode, big, 64, dtype, False
         return
     if quick:
         for name, mode in itertools.product(LOSSES, ("fwd", "fwd+bwd")):
@@ -260,14 +276,14 @@ def grid(quick: bool, gpu: bool, short: bool = False):
                 mode == "fwd+bwd" and m == 64 and b == big and not gpu
             )
             yield name, mode, b, m, "float32", comp
-        if gpu and m == 64:  # bf16 and TF32 for the full loss
-            for b, mode in itertools.product((4096, 1024), ("fwd+bwd", "fwd")):
-                yield "total", mode, b, m, "bfloat16", False
-                yield "total", mode, b, m, "tf32", False
 
 
 def main(argv=None) -> dict:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap = argparse.ArgumentParser(
+        prog="python -m benchmarks.losses",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     ap.add_argument("--quick", action="store_true", help="small CPU grid (< 2 minutes)")
     ap.add_argument("--out", default=None, help="results folder (default benchmarks/results)")
     ap.add_argument("--no-torch", action="store_true", help="skip the torch comparisons")
@@ -275,6 +291,21 @@ def main(argv=None) -> dict:
     ap.add_argument("--budget-s", type=float, default=1e9, help="stop torch.compile after this")
     ap.add_argument("--rounds", type=int, default=7)
     ap.add_argument("--short", action="store_true", help="acceptance row + a cross-section")
+    ap.add_argument(
+        "--gpu-grid",
+        action="store_true",
+        help="time only the GPU rows (total_loss fp32, TF32 and bf16, fwd and fwd+bwd, "
+        f"B in {GPU_BATCHES}, M = N in {GPU_LENGTHS}) on whatever backend JAX has; on a GPU "
+        "they are added to every grid without this flag; on a CPU TF32 is plain fp32",
+    )
+    ap.add_argument(
+        "--batches", type=int, nargs="+", default=list(GPU_BATCHES),
+        help="batch sizes B of the GPU rows (default %(default)s)",
+    )  # fmt: skip
+    ap.add_argument(
+        "--lengths", type=int, nargs="+", default=list(GPU_LENGTHS),
+        help="sequence lengths M = N of the GPU rows (default %(default)s)",
+    )  # fmt: skip
     ap.add_argument(
         "--no-tune-allocator",
         action="store_true",
@@ -305,22 +336,27 @@ def main(argv=None) -> dict:
     peaks = common.gpu_peaks(info["device_kind"]) if gpu else common.cpu_peaks()
     rows, errors, t_start = [], [], time.perf_counter()
     target_s = 0.02 if gpu else 0.3  # CPU: several calls a sample, not one
-    configs = list(grid(args.quick, gpu, args.short))
-    if gpu:  # TF32 rows: JAX DEFAULT precision vs torch allow_tf32, full loss, M = 64
-        configs += [
-            ("total", mo, b, 64, "tf32", False) for mo in ("fwd", "fwd+bwd") for b in (1024, 4096)
-        ]
+    if min(args.batches + args.lengths) < 1:
+        raise SystemExit("benchmarks.losses: --batches and --lengths must be positive")
+    extra = list(gpu_rows(tuple(args.batches), tuple(args.lengths)))
+    if args.gpu_grid:
+        configs = extra
+    else:
+        configs = list(grid(args.quick, gpu, args.short)) + (extra if gpu else [])
     name = "losses_gpu" if gpu else ("losses_cpu_quick" if args.quick else "losses_cpu")
     name += "_short" if args.short and not gpu else ""
+    name += "_gpu_grid" if args.gpu_grid and not gpu else ""
     payload = {
         "benchmark": "losses",
         "device": info,
         "peaks": peaks,
         "quick": args.quick,
         "torch": torch_ok,
+        "jax_auto_impl": L.auto_impl(),
         "notes": "speedup_vs[X] = median time of X / median time of JAX (> 1: JAX faster); "
-        "'jax' is total_loss with impl='auto' (= autodiff), 'jax_fused' the hand-derived "
-        "backward (impl='fused') in the same run. "
+        f"'jax' is total_loss with impl='auto' (= {L.auto_impl()} on this backend), "
+        f"'jax_{other_impl()}' the other implementation (impl='{other_impl()}') in the same "
+        "run, forward+backward rows only. "
         "fp32 rows on GPU use true fp32 matmuls in both frameworks (JAX precision HIGHEST, "
         "torch allow_tf32 False); 'tf32' rows use JAX DEFAULT precision and torch "
         "allow_tf32 True and their roofline uses the TF32 peak. torch.compile runs on a "
@@ -347,7 +383,8 @@ def main(argv=None) -> dict:
         try:
             with ctx:
                 row = bench_one(name_, mode, b, m, dt, device=device, torch_ok=torch_ok,
-                                compile_it=comp, numpy_it=not gpu, peaks=peaks, rounds=args.rounds,
+                                compile_it=comp, numpy_it=not gpu and dtype == "float32",
+                                peaks=peaks, rounds=args.rounds,
                                 target_s=target_s, precision=precision)  # fmt: skip
         except Exception as e:  # record and go on: one failing row must not lose the others
             kind = "ASSERTION FAILED" if isinstance(e, AssertionError) else type(e).__name__

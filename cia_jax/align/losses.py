@@ -223,6 +223,23 @@ def monotonic_loss(
     return monotonic_from_sims(ps, mask_i)
 
 
+# `impl="auto"` per backend, by measurement (`python -m benchmarks.losses --short --rounds 9`,
+# total_loss forward+backward, B = 64 pairs on the CPU, 4096 on a GPU, M = N = 64, D = 128;
+# medians of one interleaved run, `benchmarks/README.md`). A backend not listed, or one whose
+# entry is unmeasured, gets "autodiff", the reference path.
+AUTO_IMPL = {
+    # backend: (impl, the measurement behind the choice)
+    "cpu": ("fused", "MEASURED_CPU"),
+    "gpu": ("autodiff", "unmeasured for the current fused kernel: the last GPU measurement "
+            "(H100, 2026-12-13, autodiff of the previous kernel) predates it"),
+}  # fmt: skip
+
+
+def auto_impl(backend: str | None = None) -> str:
+    """The `total_loss` implementation `impl="auto"` selects on `backend` (default: JAX's)."""
+    return AUTO_IMPL.get(backend or jax.default_backend(), ("autodiff", ""))[0]
+
+
 def total_loss(
     z_i: jax.Array,
     z_j: jax.Array,
@@ -246,22 +263,24 @@ def total_loss(
         (`z_action_aug` and `z_object_aug` are `[M, D]`, masked by `mask_i`).
       weights: `(gamma_tcc, gamma_hic, gamma_mon)`; the paper's 0.3 / 0.6 / 0.01.
       impl: how the gradient is computed; the values are the same. `"autodiff"`: JAX's
-        reverse mode through the forward pass (also supports forward mode: `jvp`, `jacfwd`,
-        Hessians). `"fused"`: a hand-derived backward (`jax.custom_vjp`) that reuses the
-        forward's softmaxes and folds the backward into five products, two of them wide
-        (`[M, K + M] x [K + M, D]` for `d z_i`; the symmetric `s_ii` block needs one product,
-        not two); reverse mode only. `"auto"`: `"autodiff"`, the measured default (on the
-        CPU fused measured ~15 % slower; on a GPU it has not been measured yet:
-        `benchmarks/README.md`, where every `total_loss` row times both).
+        reverse mode through the forward pass (`pair_sims` and the `*_from_sims` functions;
+        also supports forward mode: `jvp`, `jacfwd`, Hessians). `"fused"`: one forward that
+        saves its softmaxes and a hand-derived backward (`jax.custom_vjp`), with the cycle
+        of TCC taken back through the similarity matrix and the normalisation folded into
+        the similarity product (nine products per pair, listed above `_fused_fwd`); reverse
+        mode only. `"auto"`: the one measured faster on the default backend, from the table
+        `AUTO_IMPL` (`auto_impl`); `"autodiff"` wherever `"fused"` does not apply (augmented
+        sequences of another length than `z_i`).
 
     Returns:
       `(loss, {"tcc": ..., "hic": ..., "mon": ..., "total": ...})`, all scalars.
     """
     mask_i, mask_j = _masks(z_i, z_j, mask_i, mask_j)
+    same_len = z_action_aug.shape[0] == z_i.shape[0] == z_object_aug.shape[0]
     if impl == "auto":
-        impl = "autodiff"
+        impl = auto_impl() if same_len else "autodiff"
     if impl == "fused":
-        if z_action_aug.shape[0] != z_i.shape[0] or z_object_aug.shape[0] != z_i.shape[0]:
+        if not same_len:
             raise ValueError(
                 "total_loss: z_action_aug and z_object_aug must have z_i's length "
                 f"{z_i.shape[0]}, got {z_action_aug.shape[0]} and {z_object_aug.shape[0]}"

@@ -79,3 +79,57 @@ def test_bench_one_without_torch_reports_rates_and_no_recompilation():
     # The counted FLOPs are at least the three matrix products of the shared pass (x3 for bwd).
     matmul = 2 * 8 * (4 * 8) * 128 + 2 * 8 * 8 * 129 + 2 * 8 * 8 * 128
     assert 3 * matmul <= row["flops_per_pair"] <= 3 * 1.3 * matmul
+
+
+@pytest.mark.parametrize(
+    "flags, isa, per_cycle",
+    [
+        ({"sse2", "avx", "avx2", "fma", "avx512f"}, "avx512f", 64.0),
+        ({"sse2", "avx", "avx2", "fma"}, "avx2", 32.0),
+        ({"sse2", "avx", "avx2"}, "avx2", 16.0),
+        ({"sse2"}, "sse2", 8.0),
+        (set(), "scalar", 2.0),
+    ],
+)
+def test_vector_isa_from_cpuinfo_flags(flags, isa, per_cycle):
+    v = common.vector_isa(frozenset(flags))
+    assert v["isa"] == isa and v["flop_per_cycle"] == per_cycle
+
+
+def test_cpu_peaks_state_the_detected_isa(tmp_path):
+    cpuinfo = tmp_path / "cpuinfo"
+    cpuinfo.write_text("processor\t: 0\nflags\t\t: fpu sse2 avx avx2 fma\n")
+    assert common.vector_isa(common.cpu_flags(str(cpuinfo)))["isa"] == "avx2"
+    assert common.cpu_flags(str(tmp_path / "absent")) == frozenset()
+    peaks = common.cpu_peaks()
+    vec = peaks["vector_isa"]
+    assert vec["isa"] == common.vector_isa(common.cpu_flags())["isa"]
+    assert vec["isa"] in peaks["note"] and peaks["fp32"] > 0
+    assert peaks["tf32"] == peaks["bf16"] == peaks["fp32"]
+
+
+def test_gpu_rows_run_on_the_cpu_at_tiny_sizes(tmp_path, capsys):
+    # The code path of the GPU rows (fp32, TF32, bf16; --gpu-grid with replaced sizes).
+    payload = bench_losses.main(
+        ["--gpu-grid", "--batches", "2", "--lengths", "4", "--rounds", "1", "--no-torch",
+         "--out", str(tmp_path)]
+    )  # fmt: skip
+    assert payload["errors"] == []
+    got = {(r["mode"], r["dtype"], r["precision"]) for r in payload["rows"]}
+    want = {(mo, dt, pr) for mo in ("fwd", "fwd+bwd")
+            for dt, pr in (("float32", "default"), ("float32", "tf32"), ("bfloat16", "default"))}  # fmt: skip
+    assert got == want
+    assert all(r["B"] == 2 and r["M"] == 4 and r["jax_compiles_while_timing"] == 0
+               for r in payload["rows"])  # fmt: skip
+    assert payload["peaks"]["vector_isa"]["isa"] == payload["device"]["cpu_vector_isa"]
+    assert (tmp_path / "losses_cpu_gpu_grid.json").exists()
+    sizes = {(b, m) for _, _, b, m, _, _ in bench_losses.gpu_rows()}
+    assert sizes == {(4096, 64), (4096, 128), (16384, 64), (16384, 128)}
+
+
+def test_help_documents_the_gpu_rows(capsys):
+    with pytest.raises(SystemExit):
+        bench_losses.main(["--help"])
+    out = capsys.readouterr().out
+    for word in ("--gpu-grid", "--batches", "--lengths", "16,384", "TF32", "bf16"):
+        assert word in out, word
