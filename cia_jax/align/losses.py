@@ -229,7 +229,9 @@ def monotonic_loss(
 # entry is unmeasured, gets "autodiff", the reference path.
 AUTO_IMPL = {
     # backend: (impl, the measurement behind the choice)
-    "cpu": ("fused", "MEASURED_CPU"),
+    "cpu": ("fused", "AMD EPYC, AVX2, one core (taskset -c 1), 2026-12-17: fused 78.4 ms, "
+            "autodiff 85.1 ms (1.08x; M = 32: 1.13x, M = 128: 0.97x, B = 1: 1.17x); on two "
+            "cores shared with other jobs (load 5-9) 0.94-0.98x, inside that run's noise"),
     "gpu": ("autodiff", "unmeasured for the current fused kernel: the last GPU measurement "
             "(H100, 2026-12-13, autodiff of the previous kernel) predates it"),
 }  # fmt: skip
@@ -269,18 +271,16 @@ def total_loss(
         of TCC taken back through the similarity matrix and the normalisation folded into
         the similarity product (nine products per pair, listed above `_fused_fwd`); reverse
         mode only. `"auto"`: the one measured faster on the default backend, from the table
-        `AUTO_IMPL` (`auto_impl`); `"autodiff"` wherever `"fused"` does not apply (augmented
-        sequences of another length than `z_i`).
+        `AUTO_IMPL` (`auto_impl`).
 
     Returns:
       `(loss, {"tcc": ..., "hic": ..., "mon": ..., "total": ...})`, all scalars.
     """
     mask_i, mask_j = _masks(z_i, z_j, mask_i, mask_j)
-    same_len = z_action_aug.shape[0] == z_i.shape[0] == z_object_aug.shape[0]
     if impl == "auto":
-        impl = auto_impl() if same_len else "autodiff"
+        impl = auto_impl()
     if impl == "fused":
-        if not same_len:
+        if z_action_aug.shape[0] != z_i.shape[0] or z_object_aug.shape[0] != z_i.shape[0]:
             raise ValueError(
                 "total_loss: z_action_aug and z_object_aug must have z_i's length "
                 f"{z_i.shape[0]}, got {z_action_aug.shape[0]} and {z_object_aug.shape[0]}"

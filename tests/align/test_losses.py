@@ -259,8 +259,9 @@ def test_fused_backward_matches_autodiff_and_finite_differences():
         np.testing.assert_allclose(float(g_f[arg][k, row, col]), fd, rtol=2e-2, atol=2e-3)
     fd_t = (_ref_total(*tr, 0.1 + eps) - _ref_total(*tr, 0.1 - eps)) / (2 * eps)
     g_t_one = jax.grad(
-        lambda t: losses.total_loss(*(z[k] for z in zs), t, mask_i=mask_i[k], mask_j=mask_j[k],
-                                    impl="fused")[0]  # fmt: skip
+        lambda t: losses.total_loss(
+            *(z[k] for z in zs), t, mask_i=mask_i[k], mask_j=mask_j[k], impl="fused"
+        )[0]  # fmt: skip
     )(0.1)
     np.testing.assert_allclose(float(g_t_one), fd_t, rtol=2e-2, atol=2e-3)
 
@@ -271,3 +272,19 @@ def test_total_loss_impl_errors():
         losses.total_loss(z, z, z, z, impl="cuda")
     with pytest.raises(ValueError, match="z_i's length 4"):
         losses.total_loss(z, z, z[:3], z, impl="fused")
+
+
+def test_auto_impl_follows_the_table():
+    # impl="auto" reads the per-backend table (each entry names the measurement behind it);
+    # an unlisted backend gets "autodiff"; on this backend auto equals the table's choice.
+    assert losses.auto_impl("cpu") == losses.AUTO_IMPL["cpu"][0]
+    assert losses.auto_impl("no-such-backend") == "autodiff"
+    assert all(impl in ("fused", "autodiff") and why for impl, why in losses.AUTO_IMPL.values())
+    z_i, z_j, z_a, z_o = _pair(12)
+    f32 = [jnp.asarray(x, jnp.float32) for x in (z_i, z_j, z_a, z_o)]
+    total, _ = losses.total_loss(*f32, 0.1)
+    np.testing.assert_allclose(total, _ref_total(z_i, z_j, z_a, z_o, 0.1), **TOL)
+    grad = lambda impl: jax.grad(lambda zi: losses.total_loss(zi, *f32[1:], 0.1, impl=impl)[0])
+    np.testing.assert_allclose(
+        grad("auto")(f32[0]), grad(losses.auto_impl())(f32[0]), rtol=1e-6, atol=1e-7
+    )
