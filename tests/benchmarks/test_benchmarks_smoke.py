@@ -133,3 +133,22 @@ def test_help_documents_the_gpu_rows(capsys):
     out = capsys.readouterr().out
     for word in ("--gpu-grid", "--batches", "--lengths", "16,384", "TF32", "bf16"):
         assert word in out, word
+
+
+def test_gemm_flop_counts_of_the_variants():
+    from benchmarks import gemm
+
+    m, n, d = 64, 48, 128
+    k = m + n + 2 * m
+    fwd_old = 2 * (m * d * k + m * n * d + m * d * m)
+    want = {
+        "autodiff": 3 * fwd_old,
+        "fused_old": fwd_old
+        + 2 * (m * m * d + m * d * n + n * m * d + m * (k + m) * d + (k - m) * m * d),
+        "fused": 2 * (m * d * k + m * n * d + m * n * m)
+        + 2 * (2 * m * m * n + m * d * n + n * m * d + m * k * d + k * m * d),
+    }
+    for variant, flops in want.items():
+        assert gemm.flops(m, n, variant, d) == flops, variant
+    with pytest.raises(ValueError, match="variant must be one of"):
+        gemm.products(m, n, "cuda")
