@@ -304,8 +304,9 @@ def total_loss(
 
 # --- the fused kernel: forward with saved softmaxes, hand-derived backward -------------------
 #
-# Per pair (K = M + N + Ma + Mo keys), the products are, forward:
-#   s = n_i @ keys^T            [M, D] x [D, K]   every similarity block (TCC, HIC, monotonic)
+# Per pair (K = M + N + Ma + Mo keys, zall = [z_i; z_j; z_a; z_o], r = rsqrt(|zall|^2 + eps)),
+# the products are, forward:
+#   s = (z_i @ zall^T) r_i r^T  [M, D] x [D, K]   every similarity block (TCC, HIC, monotonic)
 #   u = alpha @ z_j             [M, N] x [N, D]   soft nearest neighbours (only for |u|)
 #   w = (alpha |z_j|) @ s_ij^T  [M, N] x [N, M]   the cycle back, through the similarities
 # and backward:
@@ -313,11 +314,14 @@ def total_loss(
 #   d_s_ij += d_w^T @ a         [M, M] x [M, N]
 #   v    = u @ z_j^T            [M, D] x [D, N]   (through |u|)
 #   d_zj += alpha^T @ d_u       [N, M] x [M, D]   (through |u|)
-#   d n_i = [d_s_ii + d_s_ii^T, d_s_rest] @ keys  [M, K] x [K, D]
-#   d keys_rest = d_s_rest^T @ n_i                [K - M, M] x [M, D]
+#   d z_i = d_raw @ zall        [M, K] x [K, D]   (z_i as the query)
+#   d zall += d_raw^T @ z_i     [K, M] x [M, D]   (every row as a key, z_i's own included)
 # The cycle back `z_hat @ n_i^T` needs no D-wide product: `z_j = n_j |z_j|`, so
 # `u @ n_i^T = (alpha * |z_j|) @ (n_j @ n_i^T) = (alpha * |z_j|) @ s_ij^T`, an `N`-deep product
 # of matrices the similarity pass already holds, and its backward stays in `[M, N]` space.
+# The unit vectors are never formed: the product takes the raw embeddings and its `[M, K]`
+# result is scaled by `r_i r^T`; the norms' backward is a `[K]` coefficient per row of zall.
+# Flop counts of this and the earlier variants: `benchmarks/README.md`, `benchmarks.gemm`.
 
 
 def _fused_fwd(z_i, z_j, z_a, z_o, mask_i, mask_j, t):
