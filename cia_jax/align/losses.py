@@ -223,6 +223,25 @@ def monotonic_loss(
     return monotonic_from_sims(ps, mask_i)
 
 
+# `impl="auto"` per backend, by measurement (`python -m benchmarks.losses --short --rounds 9`,
+# total_loss forward+backward, B = 64 pairs on the CPU, 4096 on a GPU, M = N = 64, D = 128;
+# medians of one interleaved run, `benchmarks/README.md`). A backend not listed, or one whose
+# entry is unmeasured, gets "autodiff", the reference path.
+AUTO_IMPL = {
+    # backend: (impl, the measurement behind the choice)
+    "cpu": ("fused", "AMD EPYC, AVX2, one core (taskset -c 1), 2026-12-17: fused 78.4 ms, "
+            "autodiff 85.1 ms (1.08x; M = 32: 1.13x, M = 128: 0.97x, B = 1: 1.17x); on two "
+            "cores shared with other jobs (load 5-9) 0.94-0.98x, inside that run's noise"),
+    "gpu": ("autodiff", "unmeasured for the current fused kernel: the last GPU measurement "
+            "(H100, 2026-12-13, autodiff of the previous kernel) predates it"),
+}  # fmt: skip
+
+
+def auto_impl(backend: str | None = None) -> str:
+    """The `total_loss` implementation `impl="auto"` selects on `backend` (default: JAX's)."""
+    return AUTO_IMPL.get(backend or jax.default_backend(), ("autodiff", ""))[0]
+
+
 def total_loss(
     z_i: jax.Array,
     z_j: jax.Array,
@@ -246,20 +265,20 @@ def total_loss(
         (`z_action_aug` and `z_object_aug` are `[M, D]`, masked by `mask_i`).
       weights: `(gamma_tcc, gamma_hic, gamma_mon)`; the paper's 0.3 / 0.6 / 0.01.
       impl: how the gradient is computed; the values are the same. `"autodiff"`: JAX's
-        reverse mode through the forward pass (also supports forward mode: `jvp`, `jacfwd`,
-        Hessians). `"fused"`: a hand-derived backward (`jax.custom_vjp`) that reuses the
-        forward's softmaxes and folds the backward into five products, two of them wide
-        (`[M, K + M] x [K + M, D]` for `d z_i`; the symmetric `s_ii` block needs one product,
-        not two); reverse mode only. `"auto"`: `"autodiff"`, the measured default (on the
-        CPU fused measured ~15 % slower; on a GPU it has not been measured yet:
-        `benchmarks/README.md`, where every `total_loss` row times both).
+        reverse mode through the forward pass (`pair_sims` and the `*_from_sims` functions;
+        also supports forward mode: `jvp`, `jacfwd`, Hessians). `"fused"`: one forward that
+        saves its softmaxes and a hand-derived backward (`jax.custom_vjp`), with the cycle
+        of TCC taken back through the similarity matrix and the normalisation folded into
+        the similarity product (nine products per pair, listed above `_fused_fwd`); reverse
+        mode only. `"auto"`: the one measured faster on the default backend, from the table
+        `AUTO_IMPL` (`auto_impl`).
 
     Returns:
       `(loss, {"tcc": ..., "hic": ..., "mon": ..., "total": ...})`, all scalars.
     """
     mask_i, mask_j = _masks(z_i, z_j, mask_i, mask_j)
     if impl == "auto":
-        impl = "autodiff"
+        impl = auto_impl()
     if impl == "fused":
         if z_action_aug.shape[0] != z_i.shape[0] or z_object_aug.shape[0] != z_i.shape[0]:
             raise ValueError(
@@ -284,25 +303,47 @@ def total_loss(
 
 
 # --- the fused kernel: forward with saved softmaxes, hand-derived backward -------------------
+#
+# Per pair (K = M + N + Ma + Mo keys, zall = [z_i; z_j; z_a; z_o], r = rsqrt(|zall|^2 + eps)),
+# the products are, forward:
+#   s = (z_i @ zall^T) r_i r^T  [M, D] x [D, K]   every similarity block (TCC, HIC, monotonic)
+#   u = alpha @ z_j             [M, N] x [N, D]   soft nearest neighbours (only for |u|)
+#   w = (alpha |z_j|) @ s_ij^T  [M, N] x [N, M]   the cycle back, through the similarities
+# and backward:
+#   d_a  = d_w @ s_ij           [M, M] x [M, N]
+#   d_s_ij += d_w^T @ a         [M, M] x [M, N]
+#   v    = u @ z_j^T            [M, D] x [D, N]   (through |u|)
+#   d_zj += alpha^T @ d_u       [N, M] x [M, D]   (through |u|)
+#   d z_i = d_raw @ zall        [M, K] x [K, D]   (z_i as the query)
+#   d zall += d_raw^T @ z_i     [K, M] x [M, D]   (every row as a key, z_i's own included)
+# The cycle back `z_hat @ n_i^T` needs no D-wide product: `z_j = n_j |z_j|`, so
+# `u @ n_i^T = (alpha * |z_j|) @ (n_j @ n_i^T) = (alpha * |z_j|) @ s_ij^T`, an `N`-deep product
+# of matrices the similarity pass already holds, and its backward stays in `[M, N]` space.
+# The unit vectors are never formed: the product takes the raw embeddings and its `[M, K]`
+# result is scaled by `r_i r^T`; the norms' backward is a `[K]` coefficient per row of zall.
+# Flop counts of this and the earlier variants: `benchmarks/README.md`, `benchmarks.gemm`.
 
 
 def _fused_fwd(z_i, z_j, z_a, z_o, mask_i, mask_j, t):
-    """The three losses of one pair and the residuals of `_fused_bwd` (same formulas as
+    """The three losses of one pair and the residuals of `_fused_bwd` (same values as
     `pair_sims` and the `*_from_sims` functions)."""
     m, n = z_i.shape[0], z_j.shape[0]
     zall = jnp.concatenate([z_i, z_j, z_a, z_o], axis=0)  # keys: i, j, action-aug, object-aug
-    r = jax.lax.rsqrt(jnp.sum(zall * zall, axis=-1, keepdims=True) + EPS)
-    keys = zall * r
-    ni = keys[:m]
-    s = ni @ keys.T  # [M, K]
-    l_ij = jnp.where(mask_j[None, :], s[:, m : m + n] / t, _NEG)
-    alpha = jnp.exp(l_ij - jax.nn.logsumexp(l_ij, axis=-1)[:, None])
+    r = jax.lax.rsqrt(jnp.sum(zall * zall, axis=-1) + EPS)  # [K]
+    # The product of the raw embeddings, scaled afterwards: the unit keys are never formed.
+    s = (z_i @ zall.T) * (r[:m, None] * r[None, :])  # [M, K] cosine similarities
+    s_ij = s[:, m : m + n]
+    l_ij = jnp.where(mask_j[None, :], s_ij / t, _NEG)
+    alpha = jnp.exp(l_ij - jax.nn.logsumexp(l_ij, axis=-1)[:, None])  # 0 on padded frames
+    nrm_j = 1.0 / r[m : m + n]  # |z_j| (with the epsilon): z_j = n_j * nrm_j
     u = alpha @ z_j  # soft nearest neighbours (Eq. 3.6), unnormalised
-    ru = jax.lax.rsqrt(jnp.sum(u * u, axis=-1, keepdims=True) + EPS)
-    zh = u * ru
-    rr = zh @ ni.T  # [M, M]
+    ru = jax.lax.rsqrt(jnp.sum(u * u, axis=-1) + EPS)  # [M]
+    a = alpha * nrm_j[None, :]
+    w = a @ s_ij.T  # [M, M] = u @ n_i^T
+    rr = ru[:, None] * w  # sim(z_hat[m], z_i[k])
     tl = jnp.where(mask_i[None, :], rr / t, _NEG)
     lse_t = jax.nn.logsumexp(tl, axis=-1)
+    p_t = jnp.exp(tl - lse_t[:, None])  # TCC's softmax, reused by the backward
     fi = mask_i.astype(z_i.dtype)
     c = 1.0 / jnp.maximum(jnp.sum(fi), 1.0)
     tcc = jnp.sum((lse_t - jnp.diagonal(tl)) * fi) * c
@@ -315,6 +356,7 @@ def _fused_fwd(z_i, z_j, z_a, z_o, mask_i, mask_j, t):
     )  # fmt: skip
     q = jnp.where(keep, s / t, _NEG)
     lse_q = jax.nn.logsumexp(q, axis=-1)
+    p_q = jnp.exp(q - lse_q[:, None])  # HIC's softmax over the negatives (0 elsewhere)
     hic = jnp.sum((lse_q - pos) * fi) * c
     k = jnp.cumsum(mask_j.astype(z_j.dtype))
     mi = jnp.sum(alpha * k[None, :], axis=-1)
@@ -322,8 +364,8 @@ def _fused_fwd(z_i, z_j, z_a, z_o, mask_i, mask_j, t):
     last = jnp.max(jnp.where(mask_i, jnp.arange(m), 0))
     den = jnp.maximum(jnp.sum(fi) - 1.0, 1.0)
     x = (mi[first] - mi[last]) / den
-    res = (z_j, r, keys, s, alpha, ru, zh, rr, tl, lse_t, q, keep, lse_q, n_star, k, first, last,
-           den, x, c, fi, mask_i, mask_j, t)  # fmt: skip
+    res = (zall, r, s, alpha, a, u, ru, w, rr, p_t, p_q, n_star, k, first, last, den, x, c,
+           fi, mask_i, mask_j, t)  # fmt: skip
     return (tcc, hic, jax.nn.relu(x)), res
 
 
@@ -334,19 +376,28 @@ def _fused_parts(z_i, z_j, z_a, z_o, mask_i, mask_j, t):
 
 
 def _fused_bwd(res, g):
-    (z_j, r, keys, s, alpha, ru, zh, rr, tl, lse_t, q, keep, lse_q, n_star, k, first, last,
-     den, x, c, fi, mask_i, mask_j, t) = res  # fmt: skip
+    (zall, r, s, alpha, a, u, ru, w, rr, p_t, p_q, n_star, k, first, last, den, x, c, fi,
+     mask_i, mask_j, t) = res  # fmt: skip
     g_tcc, g_hic, g_mon = g
-    m, n = zh.shape[0], z_j.shape[0]
-    ni = keys[:m]
+    m, n = p_t.shape[0], alpha.shape[1]
+    z_i, z_j = zall[:m], zall[m : m + n]
+    s_ij = s[:, m : m + n]
     # TCC: d ce[m] / d tl[m, :] = softmax(tl[m]) - e_m; masked columns carry nothing.
     dce = (g_tcc * c) * fi
-    d_tl = dce[:, None] * (jnp.exp(tl - lse_t[:, None]) - jnp.eye(m, dtype=tl.dtype))
-    g_r = jnp.where(mask_i[None, :], d_tl, 0.0) / t  # cotangent of rr = zh @ ni^T
-    d_zh = g_r @ ni
-    d_u = ru * (d_zh - zh * jnp.sum(zh * d_zh, axis=-1, keepdims=True))  # through normalize
-    d_alpha = d_u @ z_j.T
-    d_zj_direct = alpha.T @ d_u
+    d_tl = dce[:, None] * (p_t - jnp.eye(m, dtype=p_t.dtype))
+    g_r = jnp.where(mask_i[None, :], d_tl, 0.0) / t  # cotangent of rr = ru * w
+    d_w = ru[:, None] * g_r
+    d_ru = jnp.sum(g_r * w, axis=-1)  # [M]
+    # w = a @ s_ij^T with a = alpha * |z_j|: both cotangents stay in [M, N].
+    d_a = d_w @ s_ij
+    d_sij_cycle = d_w.T @ a
+    r_j = r[m : m + n]
+    d_alpha = d_a / r_j[None, :]
+    d_nrm_j = jnp.sum(d_a * alpha, axis=0)  # [N], cotangent of |z_j|
+    # ru = rsqrt(|u|^2 + eps), u = alpha @ z_j: d u = -ru^3 d_ru u.
+    cu = -(ru * ru * ru) * d_ru
+    d_alpha = d_alpha + cu[:, None] * (u @ z_j.T)
+    d_zj_direct = alpha.T @ (cu[:, None] * u)  # (and d_nrm_j, folded in below)
     # Monotonic: relu((MI[first] - MI[last]) / den), MI = alpha @ k.
     dx = g_mon * (x > 0).astype(x.dtype) / den
     d_mi = jnp.zeros((m,), x.dtype).at[first].add(dx).at[last].add(-dx)
@@ -356,21 +407,27 @@ def _fused_bwd(res, g):
     d_lij = jnp.where(mask_j[None, :], d_lij, 0.0)
     # HIC: logsumexp over the kept negatives minus the positive logit at n*.
     dl = (g_hic * c) * fi
-    d_q = dl[:, None] * jnp.where(keep, jnp.exp(q - lse_q[:, None]), 0.0)
     is_pos = (jnp.arange(n)[None, :] == n_star[:, None]) & mask_j[None, :]
     d_lij = d_lij - jnp.where(is_pos, dl[:, None], 0.0)
-    d_s = d_q.at[:, m : m + n].add(d_lij) / t  # cotangent of s
-    d_t = -(jnp.sum(d_s * s) + jnp.sum(g_r * rr)) / t  # every logit is (product) / t
-    # s = ni @ keys^T with ni = keys[:m] (the s_ii block is symmetric), rr = zh @ ni^T:
-    # d ni = [d_s_ii + d_s_ii^T, d_s_rest, g_r^T] @ [keys; zh]; d keys_rest = d_s_rest^T @ ni.
-    d_ii = d_s[:, :m]
-    d_ni = jnp.concatenate([d_ii + d_ii.T, d_s[:, m:], g_r.T], axis=1) @ jnp.concatenate(
-        [keys, zh], axis=0
-    )
-    d_keys = jnp.concatenate([d_ni, d_s[:, m:].T @ ni], axis=0)
-    d_zall = r * (d_keys - keys * jnp.sum(keys * d_keys, axis=-1, keepdims=True))
-    d_zi, d_zj = d_zall[:m], d_zall[m : m + n] + d_zj_direct
-    d_za, d_zo = d_zall[m + n : 2 * m + n], d_zall[2 * m + n :]
+    d_q = dl[:, None] * p_q
+    # Every logit is (product) / t.
+    d_t = -((jnp.sum(d_q * s) + jnp.sum(d_lij * s_ij)) / t + jnp.sum(g_r * rr)) / t
+    d_s = jnp.concatenate(
+        [d_q[:, :m], d_q[:, m : m + n] + d_lij + t * d_sij_cycle, d_q[:, m + n :]], axis=1
+    ) / t  # fmt: skip
+    # s = (z_i @ zall^T) * r_i r^T, r = rsqrt(|z|^2 + eps), z_i = zall[:m]: the raw product's
+    # cotangent is d_s scaled; through r, d z[k] gets -r[k]^2 (sum of d_s * s over the products
+    # z[k] takes part in) z[k]: as a key (column sums) and, for frames of i, as a query (rows).
+    ds_s = d_s * s
+    e = jnp.sum(ds_s, axis=0).at[:m].add(jnp.sum(ds_s, axis=1))  # [K]
+    coef = -(r * r) * e  # [K]
+    coef = coef.at[m : m + n].add(d_nrm_j * r_j)  # |z_j| = 1 / r_j in the cycle back
+    d_raw = d_s * (r[:m, None] * r[None, :])
+    d_key = d_raw.T @ z_i  # [K, D], every key's cotangent, the rows of i included
+    d_zi = d_raw @ zall + d_key[:m] + coef[:m, None] * z_i
+    d_rest = d_key[m:] + coef[m:, None] * zall[m:]
+    d_zj = d_rest[:n] + d_zj_direct
+    d_za, d_zo = d_rest[n : n + m], d_rest[n + m :]
     return d_zi, d_zj, d_za, d_zo, None, None, d_t.astype(t.dtype)
 
 
