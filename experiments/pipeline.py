@@ -95,7 +95,15 @@ def learn_stage(cfg, priors: list, workdir: Path):
         f"[learn] TrajGAN: {gcfg.num_steps} steps on {data.shape[0]} trajectories of {cfg.traj_steps} steps"
     )
     _same_config(workdir / "trajgan" / "config.json", gan_config_dict(gcfg), "TrajGAN")
-    gan = train_gan(gcfg, data, jax.random.PRNGKey(cfg.seed + 1), workdir=workdir / "trajgan")
+    from experiments import curves
+
+    on_chunk = curves.TrajGANCurves(
+        workdir / "trajgan" / "metrics.jsonl", gcfg, data, jax.random.PRNGKey(cfg.seed + 2)
+    )
+    gan = train_gan(
+        gcfg, data, jax.random.PRNGKey(cfg.seed + 1), workdir=workdir / "trajgan", on_chunk=on_chunk
+    )
+    curves.write_tensorboard(workdir)
     dirs = tdir.semantic_directions(tdir.fc_matrix(gan), cfg.directions)
     batch = pad_batch(priors)
     z = embed_batch(state.params, batch, mcfg)
@@ -243,8 +251,17 @@ def run(cfg, priors: list, workdir: Path, stages: set, args, t_start: float) -> 
 
         adapt = adapt_stage(cfg, learned, workdir, args, on_trial=partial)
         times["adapt_s"] = adapt["adapt_s"]
+        if not getattr(args, "no_video", False):
+            from experiments import video
+
+            times["video_s"] = video.write_videos(
+                cfg, workdir, learned, priors, args.hardware, _say
+            )
         times["total_s"] = time.time() - t_start
         res = write_results(cfg, workdir, adapt, times, args.hardware)
+        from experiments import report
+
+        report.write_report(workdir, _say)
         _say("[results] " + ", ".join(f"{k} {v:.2f}" for k, v in res["success_rate"].items())
              + f" over {res['trials']} trials; {workdir / 'results.json'}")  # fmt: skip
     _say(f"[done] {time.time() - t_start:.1f} s; workdir {workdir}")

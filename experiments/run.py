@@ -11,13 +11,18 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import os
 import sys
 import time
 from pathlib import Path
 
-from cia_jax.priors.format import PriorsError, load_folder
-from cia_jax.tasks import TASKS
-from experiments.configs import get_config
+# Offscreen rendering of the execution videos needs a headless OpenGL before mujoco is
+# imported: EGL (Mesa's llvmpipe on a CPU-only machine); MUJOCO_GL=osmesa works too.
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+from cia_jax.priors.format import PriorsError, load_folder  # noqa: E402
+from cia_jax.tasks import TASKS  # noqa: E402
+from experiments.configs import get_config  # noqa: E402
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -57,6 +62,8 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument("--rollouts", choices=("auto", "mjx", "c"), default="auto",
                     help="where TS-CEM rolls its candidates out: batched MJX, or MuJoCo C one by one "
                          "(auto: MJX on a GPU, MuJoCo C on a CPU, where it is ~20x faster)")  # fmt: skip
+    ap.add_argument("--no-video", action="store_true",
+                    help="skip the execution videos (WORKDIR/videos/*.mp4; the report still is written)")  # fmt: skip
     ap.add_argument(
         "--stages",
         default="all",

@@ -220,6 +220,7 @@ def train(
     key: jax.Array,
     workdir: str | Path | None = None,
     log: bool = True,
+    on_chunk=None,
 ) -> TrajGANParams:
     """Trains TrajGAN on `data [N, steps, 7]` for `config.num_steps` steps.
 
@@ -232,6 +233,9 @@ def train(
         `config.checkpoint_every` chunks and at the end, and an existing one is resumed (only
         `num_steps` may differ from the config that wrote it; anything else is refused).
       log: progress lines (step, losses, ETA) on stderr, once per chunk.
+      on_chunk: optional host callback `(step, metrics, state)` after each chunk, with the
+        chunk's mean losses as floats and the `TrainState` (for example to write training
+        curves); it runs in this host loop, never inside the compiled chunk.
 
     Returns:
       The trained `TrajGANParams`.
@@ -261,6 +265,12 @@ def train(
     for i in range(start, n_chunks):
         state, metrics = _train_chunk_jit(config, state, data, jax.random.fold_in(key_train, i))
         done = i + 1
+        if on_chunk is not None:
+            on_chunk(
+                done * config.chunk,
+                {k: float(v) for k, v in jax.device_get(metrics).items()},
+                state,
+            )
         if log:
             m = jax.device_get(metrics)
             rate = (time.perf_counter() - t0) / (done - start)
