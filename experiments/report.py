@@ -146,7 +146,7 @@ def reward_plot(per_trial: list[dict], iterations: int) -> str:
                 ax.scatter(t + (it - 1) * 0.15, r["reward"], s=46, marker=m, c=col(r["success"]),
                            edgecolors="k", lw=0.8)  # fmt: skip
     ax.set(xlabel="trial", ylabel="reward (negative alignment distance)",
-           title="reward vs success: green succeeded, red failed; square G(v_init), diamond policy")  # fmt: skip
+           title="green: succeeded, red: failed; square: G(v_init), diamond: policy, dot: candidate")  # fmt: skip
     ax.title.set_fontsize(9)
     ax.set_xticks([ex["trial"] for ex in per_trial])
     ax.grid(alpha=0.3)

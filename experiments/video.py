@@ -28,9 +28,11 @@ iteration" row) and the policy of every TS-CEM iteration, and `WORKDIR/videos/in
 
 from __future__ import annotations
 
+import functools
 import json
 import os
 import time
+import warnings
 from pathlib import Path
 
 import jax
@@ -106,6 +108,7 @@ def align(learned, robot, key: jax.Array, n_demos: int) -> dict:
     return {**best, "demos": [int(h) for h in idx], "reward": reward}
 
 
+@functools.cache
 def _font(size: int):
     from PIL import ImageFont
 
@@ -171,15 +174,15 @@ def compose(left: np.ndarray, right: np.ndarray, header: str) -> np.ndarray:
     return np.asarray(img)
 
 
-def replay_frames(robot_adapter, task: str, layout, traj, delay: int, every: int = EVERY):
-    """Replays `traj [steps, 7]` (as executed: after `robot_command`) on the adapter's true
-    scene of `layout` with the logged actuation `delay`; returns `(images [N, H, W, 3],
-    periods [N], RolloutResult)`, one image per `every`-th control period."""
+def replay_frames(task: str, scene, substeps: int, traj, delay: int, every: int = EVERY):
+    """Replays `traj [steps, 7]` (as executed: after `robot_command`) on `scene`, the
+    `(layout, MjModel)` of `SimRobot.true_scene`, with the logged actuation `delay`; returns
+    `(images [N, H, W, 3], periods [N], RolloutResult)`, one image per `every`-th period."""
     import mujoco
 
     from cia_jax.sim.rollout import rollout_c
 
-    true, mj, _ = robot_adapter.true_scene(layout)
+    true, mj = scene
     renderer = mujoco.Renderer(mj, FRAME_H, FRAME_W)
     images, periods = [], []
     off = (
@@ -197,7 +200,7 @@ def replay_frames(robot_adapter, task: str, layout, traj, delay: int, every: int
             periods.append(t)
 
     try:
-        res = rollout_c(task, true, jnp.asarray(traj, jnp.float32), robot_adapter.substeps, mj=mj,
+        res = rollout_c(task, true, jnp.asarray(traj, jnp.float32), substeps, mj=mj,
                         ctrl_delay=delay, on_period=grab)  # fmt: skip
     finally:
         renderer.close()
@@ -206,14 +209,23 @@ def replay_frames(robot_adapter, task: str, layout, traj, delay: int, every: int
 
 def encode(path: Path, frames: np.ndarray, fps: float) -> None:
     """Writes `frames [N, H, W, 3]` uint8 as an H.264 MP4 at `path`, atomically."""
-    import imageio.v2 as imageio
 
     tmp = path.with_name(f".{path.stem}.tmp.mp4")
+    # imageio-ffmpeg starts ffmpeg with fork + exec; JAX's warning about forking a threaded
+    # process is about a child that keeps running Python, which this one does not.
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", "os.fork", RuntimeWarning)
+        _encode(tmp, frames, fps)
+    os.replace(tmp, path)
+
+
+def _encode(tmp: Path, frames: np.ndarray, fps: float) -> None:
+    import imageio.v2 as imageio
+
     with imageio.get_writer(tmp, fps=fps, codec="libx264", pixelformat="yuv420p", quality=7,
                             macro_block_size=16, ffmpeg_log_level="error") as w:  # fmt: skip
         for f in frames:
             w.append_data(f)
-    os.replace(tmp, path)
 
 
 def _write_json(path: Path, obj) -> None:
@@ -269,12 +281,15 @@ def write_videos(cfg, workdir: Path, learned, humans: list, hardware: str = "sim
             continue
         layout = trial_layout(cfg.task, cfg.seed, trial)
         key = reward_key(cfg.seed, trial)
+        true, mj, _ = robot.true_scene(layout)  # the scene every execution of the trial ran in
         for it, rec in todo:
             logged = priors_from_arrays({k: np.asarray(v, np.float32) for k, v in rec["priors"].items()},
                                         f"execution {rec['id']}")  # fmt: skip
             traj = robot_command(cfg.task, np.asarray(rec["trajectory"], np.float32))
             delay = int(rec.get("info", {}).get("delay_steps", 0))
-            images, periods, res = replay_frames(robot, cfg.task, layout, traj, delay, every)
+            images, periods, res = replay_frames(
+                cfg.task, (true, mj), cfg.substeps, traj, delay, every
+            )
             al = align(learned, logged, key, cfg.reward_demos)
             human = humans[al["demo"]]
             label = "no iteration, G(v_init)" if it == 0 else f"iteration {it} policy"

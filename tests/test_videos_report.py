@@ -1,0 +1,115 @@
+"""Execution videos, the run report and the training curves, on a small real workdir
+(`tests/run_workdir.py`): the replay is the executed scene, the MP4s read back with the stated
+frame count and size, the report is self-contained and loads in headless Chromium with every
+video playable, and the TensorBoard event files hold the curves' values."""
+
+from __future__ import annotations
+
+import json
+import re
+import struct
+
+import numpy as np
+import pytest
+
+from tests import run_workdir
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory):
+    return run_workdir.build(tmp_path_factory.mktemp("run") / "work")
+
+
+def _index(run):
+    return json.loads((run["workdir"] / "videos" / "index.json").read_text())
+
+
+def test_replay_is_the_scene_the_execution_ran_in(run):
+    vids = _index(run)["videos"]
+    assert [(v["trial"], v["iteration"]) for v in vids] == [(0, 0), (0, 1), (0, 2)]
+    for v in vids:
+        rec = run["log"].get(v["execution"])
+        # The log rounds positions to 5 decimals; anything else (another scene, another delay)
+        # moves the tool point by millimetres.
+        assert v["replay_max_tcp_err_m"] < 2e-5, v
+        assert v["success_replayed"] == rec["success"]
+        # The alignment drawn is the reward's: recomputed from the log, the logged reward.
+        assert v["reward_replayed"] == pytest.approx(rec["reward"], abs=1e-4)
+        assert set(v["reward_demos"]) <= {0, 1} and v["human_demo"] in v["reward_demos"]
+
+
+def test_mp4s_read_back_with_the_stated_frames_and_size(run):
+    import imageio.v2 as imageio
+
+    for v in _index(run)["videos"]:
+        with imageio.get_reader(run["workdir"] / "videos" / v["file"]) as r:
+            frames = np.stack(list(r.iter_data()))
+        assert frames.shape == (v["frames"], v["height"], v["width"], 3)
+        assert (v["frames"], v["height"], v["width"]) == (run["cfg"].traj_steps, 272, 640)
+        assert frames.std() > 10  # not a blank picture
+    assert not list((run["workdir"] / "videos").glob(".*tmp*"))
+
+
+def test_report_is_self_contained(run):
+    page = run["page"].read_text()
+    assert "<video" in page and "TS-CEM elites" in page
+    for attr, url in re.findall(r'\b(src|href)="([^"]*)"', page):
+        assert not re.match(r"[a-z]+://", url), f"{attr} {url[:60]} reaches outside the workdir"
+        if not url.startswith("data:"):
+            assert (run["workdir"] / url).is_file(), url
+    assert len(re.findall(r"<source src=", page)) == 3
+
+
+def test_report_loads_in_chromium_with_playable_videos(run, tmp_path):
+    from tests import chromium
+
+    exe = chromium.find()
+    if exe is None:
+        pytest.skip("Chromium is not installed (apt-get install chromium; .ci/run does)")
+    out = chromium.check_page(exe, run["page"], tmp_path, screenshot=tmp_path / "report.png")
+    assert out["errors"] == [], out["errors"]
+    assert len(out["videos"]) == 3
+    for v in out["videos"]:
+        assert v["error"] is None and v["readyState"] >= 1, v
+        assert v["duration"] == pytest.approx(run["cfg"].traj_steps / 12.5, abs=0.2), v
+        assert (v["videoWidth"], v["videoHeight"]) == (640, 272)
+    assert (tmp_path / "report.png").stat().st_size > 10_000
+
+
+def _events(path):
+    """Scalars `{tag: [(step, value)]}` of a TensorBoard event file, read record by record
+    (TFRecord framing: length, its CRC, an `Event` protobuf, its CRC)."""
+    from tensorboardX.proto import event_pb2
+
+    out, data, i = {}, path.read_bytes(), 0
+    while i < len(data):
+        (n,) = struct.unpack("<Q", data[i : i + 8])
+        ev = event_pb2.Event.FromString(data[i + 12 : i + 12 + n])
+        i += 12 + n + 4
+        for v in ev.summary.value:
+            out.setdefault(v.tag, []).append((ev.step, v.simple_value))
+    return out
+
+
+def test_tensorboard_curves_hold_the_logged_values(tmp_path):
+    from experiments import curves
+
+    (tmp_path / "iaa").mkdir()
+    (tmp_path / "trajgan").mkdir()
+    iaa = [
+        {"epoch": e, "step": 25 * e, "loss": 3.0 / e, "tcc": 1.0 / e, "hic": 0.5, "time": e}
+        for e in (1, 2)
+    ]
+    (tmp_path / "iaa" / "metrics.jsonl").write_text("".join(json.dumps(r) + "\n" for r in iaa))
+    gan = [{"step": 200, "loss": {"d_loss": 1.2, "g_loss": 0.7}, "mmd": {"ratio": 1.5}}]
+    (tmp_path / "trajgan" / "metrics.jsonl").write_text(json.dumps(gan[0]) + "\n")
+    for _ in range(2):  # a rerun replaces the event file, it never adds a second one
+        folder = curves.write_tensorboard(tmp_path)
+    files = list(folder.glob("events.out.tfevents.*"))
+    assert len(files) == 1
+    got = _events(files[0])
+    assert got["iaaformer/loss"] == [(25, 3.0), (50, 1.5)]
+    assert got["iaaformer/hic"] == [(25, 0.5), (50, 0.5)]
+    np.testing.assert_allclose(got["trajgan/loss/d_loss"][0][1], 1.2, rtol=1e-6)
+    assert got["trajgan/mmd/ratio"][0][0] == 200
+    assert "iaaformer/epoch" not in got and "iaaformer/time" not in got
