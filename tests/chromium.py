@@ -17,6 +17,8 @@ import time
 import urllib.request
 from pathlib import Path
 
+from websockets.sync.client import connect
+
 FLAGS = ("--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
          "--disable-background-networking", "--disable-component-update", "--disable-sync",
          "--mute-audio", "--hide-scrollbars")  # fmt: skip
@@ -34,7 +36,8 @@ VIDEOS_JS = """
     v.load();
     setTimeout(res, 10000);
   })));
-  return vids.map(v => ({src: v.currentSrc, readyState: v.readyState, duration: v.duration,
+  return vids.map(v => ({src: v.currentSrc, readyState: v.readyState, networkState: v.networkState,
+    duration: v.duration,
     error: v.error ? v.error.code : null, videoWidth: v.videoWidth, videoHeight: v.videoHeight,
     canPlay: v.canPlayType('video/mp4; codecs="avc1.64001E"')}));
 })()
@@ -50,10 +53,8 @@ def find() -> str | None:
 
 
 class _Page:
-    def __init__(self, ws_url: str):
-        from websockets.sync.client import connect
-
-        self.ws = connect(ws_url, max_size=64 * 2**20, open_timeout=20)
+    def __init__(self, ws):
+        self.ws = ws
         self.n = 0
         self.events: list[dict] = []
 
@@ -118,44 +119,10 @@ def check_page(
         port = int(port_file.read_text().split()[0])
         with urllib.request.urlopen(f"http://127.0.0.1:{port}/json/list", timeout=10) as r:
             targets = [t for t in json.loads(r.read()) if t["type"] == "page"]
-        pg = _Page(targets[0]["webSocketDebuggerUrl"])
-        for domain in ("Page", "Runtime", "Log"):
-            pg.call(f"{domain}.enable")
-        pg.call("Page.navigate", url=Path(page).resolve().as_uri())
-        pg.wait_for("Page.loadEventFired", timeout=60)
-        res = pg.call(
-            "Runtime.evaluate",
-            timeout=60,
-            expression=VIDEOS_JS,
-            awaitPromise=True,
-            returnByValue=True,
-        )
-        videos = res["result"]["value"]
-        time.sleep(0.5)  # late console messages
-        pg.call("Runtime.evaluate", expression="1")
-        if screenshot is not None:
-            h = pg.call(
-                "Runtime.evaluate",
-                expression="document.documentElement.scrollHeight",
-                returnByValue=True,
-            )
-            height = int(h["result"]["value"])
-            pg.call(
-                "Emulation.setDeviceMetricsOverride",
-                width=width,
-                height=height,
-                deviceScaleFactor=1,
-                mobile=False,
-            )
-            shot = pg.call(
-                "Page.captureScreenshot", timeout=60, format="png", captureBeyondViewport=True
-            )
-            tmp_png = Path(screenshot).with_suffix(".tmp.png")
-            tmp_png.write_bytes(base64.b64decode(shot["data"]))
-            os.replace(tmp_png, screenshot)
-        errors = _errors(pg.events)
-        pg.ws.close()
-        return {"errors": errors, "videos": videos}
+        with connect(
+            targets[0]["webSocketDebuggerUrl"], max_size=64 * 2**20, open_timeout=20
+        ) as ws:
+            return _drive(_Page(ws), page, screenshot, width)
     finally:
         proc.terminate()
         try:
@@ -163,3 +130,42 @@ def check_page(
         except subprocess.TimeoutExpired:
             proc.kill()
             proc.wait()
+
+
+def _drive(pg: _Page, page: Path, screenshot: Path | None, width: int) -> dict:
+    """Navigates, waits for the load event and the videos, screenshots; collects errors."""
+    for domain in ("Page", "Runtime", "Log"):
+        pg.call(f"{domain}.enable")
+    pg.call("Page.navigate", url=Path(page).resolve().as_uri())
+    pg.wait_for("Page.loadEventFired", timeout=60)
+    res = pg.call(
+        "Runtime.evaluate",
+        timeout=60,
+        expression=VIDEOS_JS,
+        awaitPromise=True,
+        returnByValue=True,
+    )
+    videos = res["result"]["value"]
+    time.sleep(0.5)  # late console messages
+    pg.call("Runtime.evaluate", expression="1")
+    if screenshot is not None:
+        h = pg.call(
+            "Runtime.evaluate",
+            expression="document.documentElement.scrollHeight",
+            returnByValue=True,
+        )
+        height = int(h["result"]["value"])
+        pg.call(
+            "Emulation.setDeviceMetricsOverride",
+            width=width,
+            height=height,
+            deviceScaleFactor=1,
+            mobile=False,
+        )
+        shot = pg.call(
+            "Page.captureScreenshot", timeout=60, format="png", captureBeyondViewport=True
+        )
+        tmp_png = Path(screenshot).with_suffix(".tmp.png")
+        tmp_png.write_bytes(base64.b64decode(shot["data"]))
+        os.replace(tmp_png, screenshot)
+    return {"errors": _errors(pg.events), "videos": videos}

@@ -33,11 +33,15 @@ def test_replay_is_the_scene_the_execution_ran_in(run):
         # moves the tool point by millimetres.
         assert v["replay_max_tcp_err_m"] < 2e-5, v
         assert v["success_replayed"] == rec["success"]
-        # The alignment drawn is the reward's: recomputed from the log, the logged reward.
-        assert v["reward_replayed"] == pytest.approx(rec["reward"], abs=1e-4)
+        # The alignment drawn is the reward's: recomputed from the logged priors (rounded to 5
+        # decimals, which moves the reward by up to 9e-5 in the runs seen), the logged reward.
+        assert v["reward_replayed"] == pytest.approx(rec["reward"], abs=5e-4)
         assert set(v["reward_demos"]) <= {0, 1} and v["human_demo"] in v["reward_demos"]
 
 
+@pytest.mark.filterwarnings(
+    "ignore:os.fork:RuntimeWarning"
+)  # the reader starts ffmpeg (fork + exec)
 def test_mp4s_read_back_with_the_stated_frames_and_size(run):
     import imageio.v2 as imageio
 
@@ -70,7 +74,7 @@ def test_report_loads_in_chromium_with_playable_videos(run, tmp_path):
     assert out["errors"] == [], out["errors"]
     assert len(out["videos"]) == 3
     for v in out["videos"]:
-        assert v["error"] is None and v["readyState"] >= 1, v
+        assert v["error"] is None and v["readyState"] >= 1 and v["networkState"] != 3, v
         assert v["duration"] == pytest.approx(run["cfg"].traj_steps / 12.5, abs=0.2), v
         assert (v["videoWidth"], v["videoHeight"]) == (640, 272)
     assert (tmp_path / "report.png").stat().st_size > 10_000
@@ -113,3 +117,21 @@ def test_tensorboard_curves_hold_the_logged_values(tmp_path):
     np.testing.assert_allclose(got["trajgan/loss/d_loss"][0][1], 1.2, rtol=1e-6)
     assert got["trajgan/mmd/ratio"][0][0] == 200
     assert "iaaformer/epoch" not in got and "iaaformer/time" not in got
+
+
+def test_the_browser_check_sees_console_errors_and_unplayable_videos(tmp_path):
+    """The Chromium check itself: a page with a console error, an uncaught exception and a
+    video whose file is missing is reported as such (so a clean report means something)."""
+    from tests import chromium
+
+    exe = chromium.find()
+    if exe is None:
+        pytest.skip("Chromium is not installed (apt-get install chromium; .ci/run does)")
+    page = tmp_path / "bad.html"
+    page.write_text('<!DOCTYPE html><html><body><video><source src="missing.mp4" type="video/mp4"></video>'
+                    '<script>console.error("boom"); undefinedFunction();</script></body></html>')  # fmt: skip
+    out = chromium.check_page(exe, page, tmp_path)
+    assert any("boom" in e for e in out["errors"]), out["errors"]
+    assert any("undefinedFunction" in e for e in out["errors"]), out["errors"]
+    # A <source> that fails sets no media error: the element reports NETWORK_NO_SOURCE (3).
+    assert out["videos"][0]["readyState"] == 0 and out["videos"][0]["networkState"] == 3
