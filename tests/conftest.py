@@ -1,6 +1,8 @@
 import os
 
 os.environ.setdefault("MPLBACKEND", "Agg")
+# Offscreen MuJoCo renders (the execution videos) without a display, as experiments.run does.
+os.environ.setdefault("MUJOCO_GL", "egl")
 # Persistent XLA cache: MJX and the synthetic generator compile slowly on 2 CPU cores.
 os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", os.path.expanduser("~/.cache/cia_jax_xla"))
 

@@ -135,3 +135,16 @@ def test_the_browser_check_sees_console_errors_and_unplayable_videos(tmp_path):
     assert any("undefinedFunction" in e for e in out["errors"]), out["errors"]
     # A <source> that fails sets no media error: the element reports NETWORK_NO_SOURCE (3).
     assert out["videos"][0]["readyState"] == 0 and out["videos"][0]["networkState"] == 3
+
+
+def test_run_cli_offers_no_video():
+    import subprocess
+    import sys
+
+    r = subprocess.run(
+        [sys.executable, "-m", "experiments.run", "--help"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert r.returncode == 0 and "--no-video" in r.stdout
