@@ -275,7 +275,8 @@ def render_report(
                    f': reward {_fmt(v["reward"])}, success {"yes" if v["success"] else "no"}; '
                    f'{v["frames"]} frames, {v["width"]}x{v["height"]}')  # fmt: skip
             src = "videos/" + v["file"]
-            cells.append(f'<figure><video controls muted preload="metadata" width="{v["width"]}" '
+            poster = f' poster="videos/{_esc(v["poster"])}"' if v.get("poster") else ""
+            cells.append(f'<figure><video controls muted preload="metadata"{poster} width="{v["width"]}" '
                          f'height="{v["height"]}"><source src="{_esc(src)}" type="video/mp4"></video>'
                          f"<figcaption>{_esc(cap)}</figcaption></figure>")  # fmt: skip
         h.append('<div class="grid">' + "".join(cells) + "</div>")
@@ -320,6 +321,9 @@ def write_report(workdir: str | os.PathLike, say=print) -> Path:
     videos = {
         "videos": [v for v in videos.get("videos", []) if (workdir / "videos" / v["file"]).exists()]
     }
+    for v in videos["videos"]:
+        if v.get("poster") and not (workdir / "videos" / v["poster"]).exists():
+            v.pop("poster")
     page = render_report(results, config, records, videos, curves_plot(workdir))
     out = workdir / "report.html"
     tmp = workdir / ".report.html.tmp"

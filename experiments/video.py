@@ -21,9 +21,10 @@ iteration" row) and the policy of every TS-CEM iteration, and `WORKDIR/videos/in
   space of robot frame `t` (`cia_jax.align.selection.alignment_distance`): the synthetic body
   as a stick figure of its 2D keypoints and the object box, in the demonstration's own camera.
   The reward recomputed from the log (`reward_replayed`) must equal the logged one.
-- Encoding: H.264 (yuv420p, plays in browsers) through `imageio` + `imageio-ffmpeg`, written
-  to a temporary name and renamed, so a killed run leaves no half-written MP4; a rerun of the
-  same workdir renders only what is missing.
+- Encoding: H.264 (yuv420p, plays in browsers) through `imageio` + `imageio-ffmpeg`, and the
+  middle frame as a PNG poster for the report, each written to a temporary name and renamed,
+  so a killed run leaves no half-written file; a rerun of the same workdir renders only what
+  is missing.
 """
 
 from __future__ import annotations
@@ -228,6 +229,14 @@ def _encode(tmp: Path, frames: np.ndarray, fps: float) -> None:
             w.append_data(f)
 
 
+def _write_png(path: Path, image: np.ndarray) -> None:
+    from PIL import Image
+
+    tmp = path.with_name(f".{path.stem}.tmp.png")
+    Image.fromarray(image).save(tmp)
+    os.replace(tmp, path)
+
+
 def _write_json(path: Path, obj) -> None:
     tmp = path.with_name(path.name + ".tmp")
     tmp.write_text(json.dumps(obj, indent=1))
@@ -306,6 +315,8 @@ def write_videos(cfg, workdir: Path, learned, humans: list, hardware: str = "sim
             frames = np.stack(frames)
             name = video_name(trial, it)
             encode(out / name, frames, fps)
+            poster = name.replace(".mp4", ".png")  # the middle frame, shown before playing
+            _write_png(out / poster, frames[len(frames) // 2])
             err = float(
                 np.max(np.abs(np.asarray(res.priors.wrist_pos) - np.asarray(logged.wrist_pos)))
             )
@@ -314,7 +325,7 @@ def write_videos(cfg, workdir: Path, learned, humans: list, hardware: str = "sim
                 "reward": rec["reward"], "success": rec["success"], "reward_replayed": al["reward"],
                 "success_replayed": bool(res.success), "replay_max_tcp_err_m": err,
                 "human_demo": al["demo"], "reward_demos": al["demos"], "frames": int(frames.shape[0]),
-                "width": int(frames.shape[2]), "height": int(frames.shape[1]), "fps": fps,
+                "width": int(frames.shape[2]), "height": int(frames.shape[1]), "fps": fps, "poster": poster,
             })  # fmt: skip
             if err > 1e-3 or bool(res.success) != bool(rec["success"]):
                 say(f"[video] warning: {name}: the replay differs from the execution "

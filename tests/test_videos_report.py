@@ -57,7 +57,7 @@ def test_mp4s_read_back_with_the_stated_frames_and_size(run):
 def test_report_is_self_contained(run):
     page = run["page"].read_text()
     assert "<video" in page and "TS-CEM elites" in page
-    for attr, url in re.findall(r'\b(src|href)="([^"]*)"', page):
+    for attr, url in re.findall(r'\b(src|href|poster)="([^"]*)"', page):
         assert not re.match(r"[a-z]+://", url), f"{attr} {url[:60]} reaches outside the workdir"
         if not url.startswith("data:"):
             assert (run["workdir"] / url).is_file(), url
