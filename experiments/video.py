@@ -42,7 +42,10 @@ import numpy as np
 
 FRAME_W, FRAME_H = 320, 240  # robot view and human panel, each (4:3, as scene_cam)
 HEADER_H = 32  # text strip above both; 640 x 272 is a multiple of 16 (H.264 macroblocks)
-EVERY = 1  # render every k-th control period (one period = substeps physics steps)
+# Render every k-th control period (one period = substeps physics steps): 2 gives 32 frames at
+# 6.25 fps for the 5.12 s of a default trajectory. Every period doubles the render cost, which
+# on two shared CPU cores (llvmpipe) made the videos 8.7 % of a quick run's time.
+EVERY = 2
 POLICY_IDS = ("init",)  # plus "i{it}/policy" for every iteration
 
 

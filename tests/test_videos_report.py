@@ -12,6 +12,7 @@ import struct
 import numpy as np
 import pytest
 
+from experiments import video
 from tests import run_workdir
 
 
@@ -29,9 +30,9 @@ def test_replay_is_the_scene_the_execution_ran_in(run):
     assert [(v["trial"], v["iteration"]) for v in vids] == [(0, 0), (0, 1), (0, 2)]
     for v in vids:
         rec = run["log"].get(v["execution"])
-        # The log rounds positions to 5 decimals; anything else (another scene, another delay)
-        # moves the tool point by millimetres.
-        assert v["replay_max_tcp_err_m"] < 2e-5, v
+        # The log rounds trajectories and positions to 5 decimals (replays of a quick run
+        # differed by 7-52 um); another scene or another delay moves the tool point by mm.
+        assert v["replay_max_tcp_err_m"] < 2e-4, v
         assert v["success_replayed"] == rec["success"]
         # The alignment drawn is the reward's: recomputed from the logged priors (rounded to 5
         # decimals, which moves the reward by up to 9e-5 in the runs seen), the logged reward.
@@ -49,7 +50,11 @@ def test_mp4s_read_back_with_the_stated_frames_and_size(run):
         with imageio.get_reader(run["workdir"] / "videos" / v["file"]) as r:
             frames = np.stack(list(r.iter_data()))
         assert frames.shape == (v["frames"], v["height"], v["width"], 3)
-        assert (v["frames"], v["height"], v["width"]) == (run["cfg"].traj_steps, 272, 640)
+        assert (v["frames"], v["height"], v["width"]) == (
+            run["cfg"].traj_steps // video.EVERY,
+            272,
+            640,
+        )
         assert frames.std() > 10  # not a blank picture
     assert not list((run["workdir"] / "videos").glob(".*tmp*"))
 
