@@ -409,9 +409,7 @@ def run_cia(ctx: Context, run: str = "cia") -> list[dict]:
     if run == "no_iaaformer":
         prepare_sources(ctx, ("cls",))
         cls_fit = ctx.sources["cls"].fitness
-    batched = make_batched_simulator(
-        cfg.task, cfg.traj_steps, cfg.substeps
-    )  # MJX on a GPU, C on a CPU
+    batched = make_batched_simulator(cfg.task, cfg.traj_steps, cfg.substeps)  # MJX on a GPU, C on a CPU
 
     def simulate(layouts, trajs):
         res = batched(layouts, trajs)
