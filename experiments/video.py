@@ -66,10 +66,37 @@ def trial_layout(task: str, seed: int, trial: int):
     return scenes.sample_layout(task, jax.random.fold_in(novel, trial))
 
 
-def reward_demos(key: jax.Array, n_humans: int, n_demos: int) -> np.ndarray:
-    """`[n_demos]` indices of the human demonstrations `alignment_fitness` averages over."""
-    idx = jax.random.choice(key, n_humans, (n_demos,), replace=n_demos > n_humans)
-    return np.asarray(idx)
+@functools.partial(jax.jit, static_argnames=("config", "n_demos"))
+def nearest_frames(params, robot, z_human, mask_human, key, config, n_demos: int):
+    """The reward's demonstrations and the nearest-neighbour alignment to each (pure, jitted).
+
+    Args:
+      params: IAAformer parameters; config: its `IAAConfig` (static).
+      robot: padded batch `[1, T, ...]` of the execution's priors, rotations unwrapped.
+      z_human: `[H, T_h, D]` human embeddings; mask_human: `[H, T_h]`.
+      key: the trial's reward key; n_demos: demonstrations the reward averages over (static).
+
+    Returns:
+      `(idx [n_demos], nn [n_demos, T], distance [n_demos], fitness [])`: the demonstrations
+      `alignment_fitness` draws with `key` (the same `jax.random.choice`), the frame of each
+      nearest (cosine) to each robot frame, the alignment distance to each
+      (`alignment_distance`) and `alignment_fitness` itself, which the host logged.
+    """
+    from cia_jax.adapt.reward import alignment_fitness, embed_batch
+    from cia_jax.align.losses import normalize
+    from cia_jax.align.selection import alignment_distance
+
+    idx = jax.random.choice(key, z_human.shape[0], (n_demos,), replace=n_demos > z_human.shape[0])
+    z = embed_batch(params, robot, config)[0]  # [T, D]
+    a = normalize(z)
+
+    def one(zh, mh):
+        cos = jnp.where(mh[None, :], a @ normalize(zh).T, -jnp.inf)
+        return jnp.argmax(cos, axis=1), alignment_distance(z, zh, robot.mask[0], mh)
+
+    nn, dist = jax.vmap(one)(z_human[idx], mask_human[idx])
+    fit = alignment_fitness(params, robot, z_human, mask_human, key, config, n_demos)[0]
+    return idx, nn, dist, fit
 
 
 def align(learned, robot, key: jax.Array, n_demos: int) -> dict:
@@ -86,30 +113,18 @@ def align(learned, robot, key: jax.Array, n_demos: int) -> dict:
       frame nearest to each robot frame, `distance` to it, `demos` and `reward` (the fitness
       `alignment_fitness` gives, which the host logged).
     """
-    from cia_jax.adapt.reward import alignment_fitness, embed_batch
-    from cia_jax.align.losses import normalize
     from cia_jax.priors.format import pad_batch
     from cia_jax.priors.kinematics import unwrap_axis_angle
 
     batch = pad_batch([robot])
     batch = batch.replace(wrist_rot=jax.vmap(unwrap_axis_angle)(batch.wrist_rot))
     lr = learned
-    reward = float(
-        alignment_fitness(
-            lr.iaa_params, batch, lr.z_human, lr.mask_human, key, lr.iaa_config, n_demos
-        )[0]
+    idx, nn, dist, fit = jax.device_get(
+        nearest_frames(lr.iaa_params, batch, lr.z_human, lr.mask_human, key, lr.iaa_config, n_demos)
     )
-    idx = reward_demos(key, lr.z_human.shape[0], n_demos)
-    a = normalize(embed_batch(lr.iaa_params, batch, lr.iaa_config)[0])  # [T, D]
-    best = None
-    for h in idx:
-        b = normalize(lr.z_human[h])
-        cos = jnp.where(lr.mask_human[h][None, :], a @ b.T, -jnp.inf)
-        nn = jnp.argmax(cos, axis=1)
-        d = float(jnp.mean(jnp.sum((a - b[nn]) ** 2, axis=-1)))
-        if best is None or d < best["distance"]:
-            best = {"demo": int(h), "nn": np.asarray(nn), "distance": d}
-    return {**best, "demos": [int(h) for h in idx], "reward": reward}
+    b = int(np.argmin(dist))
+    return {"demo": int(idx[b]), "nn": np.asarray(nn[b]), "distance": float(dist[b]),
+            "demos": [int(h) for h in idx], "reward": float(fit)}  # fmt: skip
 
 
 @functools.cache
@@ -285,6 +300,7 @@ def write_videos(cfg, workdir: Path, learned, humans: list, hardware: str = "sim
     dt = cfg.substeps * sim_model.TIMESTEP
     fps = 1.0 / (every * dt)
     entries, n_new, frames_new = [], 0, 0
+    spent = dict.fromkeys(("scene", "replay_render", "align", "draw", "encode"), 0.0)
     for trial in range(cfg.trials):
         recs = policy_records(log, cfg.cem_iterations, trial)
         todo = [(i, r) for i, r in recs if video_name(trial, i) not in done and r.get("priors")]
@@ -293,16 +309,23 @@ def write_videos(cfg, workdir: Path, learned, humans: list, hardware: str = "sim
             continue
         layout = trial_layout(cfg.task, cfg.seed, trial)
         key = reward_key(cfg.seed, trial)
+        tic = time.time()
         true, mj, _ = robot.true_scene(layout)  # the scene every execution of the trial ran in
+        spent["scene"] += time.time() - tic
         for it, rec in todo:
             logged = priors_from_arrays({k: np.asarray(v, np.float32) for k, v in rec["priors"].items()},
                                         f"execution {rec['id']}")  # fmt: skip
             traj = robot_command(cfg.task, np.asarray(rec["trajectory"], np.float32))
             delay = int(rec.get("info", {}).get("delay_steps", 0))
+            tic = time.time()
             images, periods, res = replay_frames(
                 cfg.task, (true, mj), cfg.substeps, traj, delay, every
             )
+            spent["replay_render"] += time.time() - tic
+            tic = time.time()
             al = align(learned, logged, key, cfg.reward_demos)
+            spent["align"] += time.time() - tic
+            tic = time.time()
             human = humans[al["demo"]]
             label = "no iteration, G(v_init)" if it == 0 else f"iteration {it} policy"
             ok = "yes" if rec["success"] else "no"
@@ -316,10 +339,13 @@ def write_videos(cfg, workdir: Path, learned, humans: list, hardware: str = "sim
                     compose(robot_frame(img, logged, t), human_panel(human, h, cap), head)
                 )
             frames = np.stack(frames)
+            spent["draw"] += time.time() - tic
+            tic = time.time()
             name = video_name(trial, it)
             encode(out / name, frames, fps)
             poster = name.replace(".mp4", ".png")  # the middle frame, shown before playing
             _write_png(out / poster, frames[len(frames) // 2])
+            spent["encode"] += time.time() - tic
             err = float(
                 np.max(np.abs(np.asarray(res.priors.wrist_pos) - np.asarray(logged.wrist_pos)))
             )
@@ -339,10 +365,20 @@ def write_videos(cfg, workdir: Path, learned, humans: list, hardware: str = "sim
     seconds = time.time() - t0
     prev = index.get("render_s", 0.0) if done else 0.0
     _write_json(index_path, {"videos": entries, "render_s": round(prev + seconds, 2), "every": every,
-                             "renderer": os.environ.get("MUJOCO_GL", "")})  # fmt: skip
+                             "renderer": os.environ.get("MUJOCO_GL", ""),
+                             "last_call_s": {k: round(v, 2) for k, v in spent.items()}})  # fmt: skip
     say(f"[video] {n_new} new videos ({frames_new} frames of {2 * FRAME_W}x{HEADER_H + FRAME_H}), "
-        f"{len(entries)} in {out} ({seconds:.1f} s)")  # fmt: skip
+        f"{len(entries)} in {out} ({seconds:.1f} s: "
+        + ", ".join(f"{k} {v:.1f}" for k, v in spent.items()) + ")")  # fmt: skip
     return seconds
 
 
-__all__ = ["write_videos", "replay_frames", "align", "reward_key", "trial_layout", "encode"]
+__all__ = [
+    "write_videos",
+    "replay_frames",
+    "nearest_frames",
+    "align",
+    "reward_key",
+    "trial_layout",
+    "encode",
+]
