@@ -242,7 +242,8 @@ def _encode(tmp: Path, frames: np.ndarray, fps: float) -> None:
     import imageio.v2 as imageio
 
     with imageio.get_writer(tmp, fps=fps, codec="libx264", pixelformat="yuv420p", quality=7,
-                            macro_block_size=16, ffmpeg_log_level="error") as w:  # fmt: skip
+                            macro_block_size=16, ffmpeg_log_level="error",
+                            output_params=["-preset", "veryfast"]) as w:  # fmt: skip
         for f in frames:
             w.append_data(f)
 
