@@ -280,6 +280,10 @@ def render_report(
                          f'height="{v["height"]}"><source src="{_esc(src)}" type="video/mp4"></video>'
                          f"<figcaption>{_esc(cap)}</figcaption></figure>")  # fmt: skip
         h.append('<div class="grid">' + "".join(cells) + "</div>")
+    else:
+        h.append(
+            '<p class="muted">No videos in this run (<code>--no-video</code>, or not on the simulated robot).</p>'
+        )
     refused = [(ex["trial"], it, r["rejected"]) for ex in per_trial
                for it, r in [(0, ex["init"]), *ex["policies"].items()] if r is not None and r.get("rejected")]  # fmt: skip
     if refused:
@@ -290,10 +294,6 @@ def render_report(
             _table(
                 ["trial", "iteration", "reason"], [[str(t), str(i), _esc(r)] for t, i, r in refused]
             )
-        )
-    else:
-        h.append(
-            '<p class="muted">No videos in this run (<code>--no-video</code>, or not on the simulated robot).</p>'
         )
     h.append("<h2>Training curves</h2>")
     if curves_uri:

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import json
 import re
+import shutil
 import struct
 
 import numpy as np
@@ -67,6 +68,16 @@ def test_report_is_self_contained(run):
         if not url.startswith("data:"):
             assert (run["workdir"] / url).is_file(), url
     assert len(re.findall(r"<source src=", page)) == 3
+
+
+def test_report_without_videos_says_so(run, tmp_path):
+    """`--no-video`: the same workdir without its videos folder gives a page that says so."""
+    from experiments import report
+
+    work = tmp_path / "work"
+    shutil.copytree(run["workdir"], work, ignore=shutil.ignore_patterns("videos"))
+    page = report.write_report(work, lambda s: None).read_text()
+    assert "<video" not in page and "No videos in this run" in page
 
 
 def test_report_loads_in_chromium_with_playable_videos(run, tmp_path):
