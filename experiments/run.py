@@ -10,14 +10,19 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import os
 import sys
 import time
 from pathlib import Path
 
-from cia_jax import fault
-from cia_jax.tasks import TASKS
-from experiments.configs import get_config
-from experiments.workdir import WorkdirError, lock, open_run
+# Offscreen rendering of the execution videos needs a headless OpenGL before mujoco is
+# imported: EGL (Mesa's llvmpipe on a CPU-only machine); MUJOCO_GL=osmesa works too.
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+from cia_jax import fault  # noqa: E402
+from cia_jax.tasks import TASKS  # noqa: E402
+from experiments.configs import get_config  # noqa: E402
+from experiments.workdir import WorkdirError, lock, open_run  # noqa: E402
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -60,6 +65,8 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument("--force-new", action="store_true",
                     help="the workdir holds a run of another config: move it aside (WORKDIR.old-TIMESTAMP) "
                          "and start afresh (without it such a workdir is refused)")  # fmt: skip
+    ap.add_argument("--no-video", action="store_true",
+                    help="skip the execution videos (WORKDIR/videos/*.mp4; the report still is written)")  # fmt: skip
     ap.add_argument(
         "--stages",
         default="all",
