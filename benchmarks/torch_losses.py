@@ -1,6 +1,6 @@
 """PyTorch (and numpy) implementations of the alignment losses, for the benchmarks only.
 
-The same formulas as `cia_jax.align.losses` (DESIGN.md, "Exact loss semantics"), written
+The same formulas as `cia_jax.align.losses` (docs/design.md, "Alignment losses"), written
 from the equations, batched over pairs: `z_i: [B, M, D]`, `z_j: [B, N, D]`, the augmented
 sequences `[B, M, D]`; every function returns `[B]` per-pair losses. No masks (all frames
 real). `total_loss` shares the normalisation, one similarity product and `alpha` among the

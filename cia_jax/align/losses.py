@@ -4,7 +4,7 @@ Every function takes ONE pair of embedding sequences, `z_i: [M, D]` and `z_j: [N
 returns a scalar; batch with `jax.vmap`. Padded frames are described by boolean masks
 `mask_i: [M]`, `mask_j: [N]` (True = real frame). A masked frame contributes no term and never
 appears in a softmax or a denominator, so that the result on a padded pair equals the result
-on the truncated pair. Semantics (DESIGN.md, "Exact loss semantics"):
+on the truncated pair. Semantics (docs/design.md, "Alignment losses"):
 
 - `sim(u, v)` is cosine similarity; `alpha[m] = softmax_n(sim(z_i[m], z_j[n]) / t)` (Eq. 3.7).
 - TCC (Eq. 3.6, 3.7, loss1): soft nearest neighbour `z_hat[m] = sum_n alpha[m, n] z_j[n]`,
