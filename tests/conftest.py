@@ -3,10 +3,14 @@ import os
 os.environ.setdefault("MPLBACKEND", "Agg")
 # Offscreen MuJoCo renders (the execution videos) without a display, as experiments.run does.
 os.environ.setdefault("MUJOCO_GL", "egl")
-# Persistent XLA cache: MJX and the synthetic generator compile slowly on 2 CPU cores.
+# Persistent XLA cache for the runs the tests start in subprocesses (experiments.run, the
+# crash harness, the 8-device checks): MJX and the synthetic generator compile slowly on 2 CPU
+# cores. The pytest process itself writes no cache entries: in one fresh-clone CI run, after
+# some 260 tests in the same process, jaxlib 0.10.2 crashed (segmentation fault) inside
+# `executable.serialize()` while writing the TrajGAN chunk's entry; the same compile and write
+# pass alone. Its compiles are new in every fresh clone anyway (the keys hold source paths).
 os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", os.path.expanduser("~/.cache/cia_jax_xla"))
 
 import jax  # noqa: E402
 
-jax.config.update("jax_compilation_cache_dir", os.environ["JAX_COMPILATION_CACHE_DIR"])
-jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+jax.config.update("jax_compilation_cache_dir", None)
