@@ -229,9 +229,9 @@ def monotonic_loss(
 # entry is unmeasured, gets "autodiff", the reference path.
 AUTO_IMPL = {
     # backend: (impl, the measurement behind the choice)
-    "cpu": ("fused", "AMD EPYC, AVX2, one core (taskset -c 1), 2026-12-17: fused 78.4 ms, "
-            "autodiff 85.1 ms (1.08x; M = 32: 1.13x, M = 128: 0.97x, B = 1: 1.17x); on two "
-            "cores shared with other jobs (load 5-9) 0.94-0.98x, inside that run's noise"),
+    "cpu": ("fused", "AMD EPYC, AVX2, two quiet cores, 2026-12-17 05:31 UTC, B = 64, "
+            "M = N = 64, fwd+bwd: fused 31.1 ms, autodiff 36.0 ms (1.16x; M = 32: 1.15x, "
+            "M = 128: 0.94x, B = 1: 1.16x); one core under load: 78.4 vs 85.1 ms (1.08x)"),
     "gpu": ("autodiff", "unmeasured for the current fused kernel: the last GPU measurement "
             "(H100, 2026-12-13, autodiff of the previous kernel) predates it"),
 }  # fmt: skip
