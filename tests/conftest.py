@@ -14,3 +14,16 @@ os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", os.path.expanduser("~/.cache/
 import jax  # noqa: E402
 
 jax.config.update("jax_compilation_cache_dir", None)
+
+import pytest  # noqa: E402
+from jax._src import compilation_cache as _compilation_cache  # noqa: E402
+
+
+@pytest.fixture(autouse=True)
+def _no_persistent_cache_in_process():
+    """Undoes an in-process `experiments.*.main` enabling the persistent cache (e.g. the
+    exit-code tests of `tests/test_run_cli.py` call `run.main`), so no later test writes."""
+    yield
+    if jax.config.jax_compilation_cache_dir is not None:
+        jax.config.update("jax_compilation_cache_dir", None)
+        _compilation_cache.reset_cache()
