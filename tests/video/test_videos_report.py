@@ -1,7 +1,13 @@
 """Execution videos, the run report and the training curves, on a small real workdir
 (`tests/run_workdir.py`): the replay is the executed scene, the MP4s read back with the stated
 frame count and size, the report is self-contained and loads in headless Chromium with every
-video playable, and the TensorBoard event files hold the curves' values."""
+video playable, and the TensorBoard event files hold the curves' values.
+
+These tests render with MuJoCo's EGL renderer (Mesa's llvmpipe, an LLVM of its own) inside the
+pytest process, so they live in `tests/video/`, which pytest collects last: in three fresh-clone
+CI runs the process crashed (segmentation fault inside XLA:CPU's compile or executable
+serialisation) in the TrajGAN tests collected right after them, never before them.
+"""
 
 from __future__ import annotations
 
