@@ -27,7 +27,7 @@ run: $(VENV)/.installed
 	$(BIN)/python -m experiments.run $(TASK) $(ARGS)
 
 test: $(VENV)/.installed
-	$(BIN)/python -m pytest $(PYTEST_ARGS)
+	$(BIN)/python -m pytest --durations=20 $(PYTEST_ARGS)
 
 # Re-resolves every dependency to its newest release (torch, the `bench` extra, stays out).
 # Run `make test` on the new lock before committing it, and update the README's versions.

@@ -1,4 +1,5 @@
 import os
+from pathlib import Path
 
 os.environ.setdefault("MPLBACKEND", "Agg")
 # Offscreen MuJoCo renders (the execution videos) without a display, as experiments.run does.
@@ -27,3 +28,17 @@ def _no_persistent_cache_in_process():
     if jax.config.jax_compilation_cache_dir is not None:
         jax.config.update("jax_compilation_cache_dir", None)
         _compilation_cache.reset_cache()
+
+
+# `make test` runs the suite in two xdist workers with `--dist loadgroup`: each test file stays
+# on one worker (its module fixtures are built once), and so does all of tests/trajgan, whose
+# files share the session-scoped trained generator (`tests/trajgan/conftest.py`).
+_SHARED_DIRS = ("trajgan",)
+
+
+def pytest_collection_modifyitems(config, items):
+    root = Path(__file__).parent
+    for item in items:
+        rel = Path(str(item.path)).resolve().relative_to(root.resolve())
+        group = rel.parts[0] if rel.parts[0] in _SHARED_DIRS else rel.as_posix()
+        item.add_marker(pytest.mark.xdist_group(group))
