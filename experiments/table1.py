@@ -334,7 +334,10 @@ def evaluate_makers(ctx: Context, makers: dict) -> list[dict]:
                 raw = make(np.asarray(ctx.contact(layout)))
                 check = robot.validate(robot_command(cfg.task, raw))
                 rows[t][name + "_raw_unsafe"] = None if check.ok else "; ".join(check.reasons)[:300]
-                plan, start = (np.asarray(x[0]) for x in feasible_plans_and_starts(jnp.asarray(raw, jnp.float32)[None], dt))
+                plan, start = (
+                    np.asarray(x[0])
+                    for x in feasible_plans_and_starts(jnp.asarray(raw, jnp.float32)[None], dt)
+                )
                 rows[t][name + "_plan_shift_m"] = float(
                     np.linalg.norm(plan[:, :3] - raw[:, :3], axis=1).max()
                 )
@@ -411,7 +414,9 @@ def run_cia(ctx: Context, run: str = "cia") -> list[dict]:
     if run == "no_iaaformer":
         prepare_sources(ctx, ("cls",))
         cls_fit = ctx.sources["cls"].fitness
-    batched = make_batched_simulator(cfg.task, cfg.traj_steps, cfg.substeps)  # MJX on a GPU, C on a CPU
+    batched = make_batched_simulator(
+        cfg.task, cfg.traj_steps, cfg.substeps
+    )  # MJX on a GPU, C on a CPU
 
     def simulate(layouts, trajs, starts=None):
         res = batched(layouts, trajs, starts)

@@ -52,7 +52,7 @@ from cia_jax.adapt.reward import alignment_fitness
 from cia_jax.adapt.tscem import TSCEM
 from cia_jax.align.model import IAAConfig
 from cia_jax.hardware.base import ControllerFault, SafetyError
-from cia_jax.priors.format import Priors, pad_batch, priors_from_arrays
+from cia_jax.priors.format import Priors, pad_batch
 from cia_jax.priors.kinematics import unwrap_axis_angle
 from cia_jax.tasks import robot_command
 from cia_jax.trajgan import inversion
@@ -83,11 +83,6 @@ class Learned:
     directions: jax.Array  # [K, 8]
     z_human: jax.Array  # [H, T, D]
     mask_human: jax.Array  # [H, T]
-
-
-def _priors_from_record(rec: dict) -> Priors:
-    arrays = {k: np.asarray(v, np.float32) for k, v in rec["priors"].items()}
-    return priors_from_arrays(arrays, f"execution {rec['id']}")
 
 
 def _priors_to_record(p: Priors) -> dict:
@@ -222,7 +217,9 @@ class TrialRunner:
                 f"  trial {trial}: every execution is in the log; read back, nothing simulated or executed"
             )
             return {**out, **done}
-        gen0, plan0, start0 = (None if x is None else np.asarray(x[0]) for x in self.plans(v_init[None]))
+        gen0, plan0, start0 = (
+            None if x is None else np.asarray(x[0]) for x in self.plans(v_init[None])
+        )
         # One reward per trial: the same randomly chosen human demonstrations score every
         # execution and every simulated candidate of this trial, so rewards of different
         # iterations (and of G(v_init)) are comparable and "best so far" means something.
@@ -238,7 +235,14 @@ class TrialRunner:
         # wrist singularity that is enough to send the safety checks' IK onto another branch
         # (seen: a plan that had just run was refused as the policy).
         reward0 = -np.inf if rec["reward"] is None else float(rec["reward"])
-        best_ex = {"reward": reward0, "traj": plan0, "gen": gen0, "start": start0, "k": 0, "beta": 0.0}
+        best_ex = {
+            "reward": reward0,
+            "traj": plan0,
+            "gen": gen0,
+            "start": start0,
+            "k": 0,
+            "beta": 0.0,
+        }
         for it in range(1, cfg.iterations + 1):
             k_it = jax.random.fold_in(k_cem, it)
             k_ask = jax.random.fold_in(k_it, 1)

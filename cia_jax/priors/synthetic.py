@@ -103,25 +103,40 @@ def plan_from_layout(task: str, lay, key: jax.Array | None) -> dict:
     if task == "grasp":
         plan.update(attach=jnp.ones(3), corners=_box_corners(lay.target, lay.half))
     elif task in ("open_drawer", "close_drawer"):
-        face = _box_corners(lay.target + jnp.array([scenes.HANDLE_STANDOFF, 0.0, 0.0]), jnp.array([0.005, 0.15, 0.07]))
+        face = _box_corners(
+            lay.target + jnp.array([scenes.HANDLE_STANDOFF, 0.0, 0.0]),
+            jnp.array([0.005, 0.15, 0.07]),
+        )
         plan.update(attach=jnp.array([1.0, 0.0, 0.0]), corners=face)
     elif task in ("open_fridge", "close_fridge"):
         closed = scenes.closed_handle_pos(task, lay)
         a0 = lay.angle if task == "close_fridge" else jnp.float32(0.0)
         a1 = jnp.float32(0.0) if task == "close_fridge" else lay.angle
         hinge = closed + jnp.stack([scenes.HANDLE_STANDOFF, -lay.door_width, 0.0])
-        door = jnp.array([[dx, dy, dz] for dx in (0.0, 0.03) for dy in (0.0, 1.0) for dz in (-1.0, 1.0)])
-        door = hinge + door * jnp.stack([1.0, lay.door_width + 0.03, 0.3]) + jnp.stack([0.0, 0.0, closed[2] - hinge[2]])
+        door = jnp.array(
+            [[dx, dy, dz] for dx in (0.0, 0.03) for dy in (0.0, 1.0) for dz in (-1.0, 1.0)]
+        )
+        door = (
+            hinge
+            + door * jnp.stack([1.0, lay.door_width + 0.03, 0.3])
+            + jnp.stack([0.0, 0.0, closed[2] - hinge[2]])
+        )
         door = jax.vmap(lambda c: hinge + rot_z(a0) @ (c - hinge))(door)
         plan.update(hinge=jnp.array(1.0), hinge_pos=hinge, angles=jnp.stack([a0, a1]), corners=door)
     elif task == "wipe":
         marks = jnp.concatenate([lay.marks, jnp.full((N_MARKS, 1), lay.target[2])], axis=1)
-        plan.update(marks=marks, wipe=jnp.array(1.0), corners=_box_corners(lay.target, jnp.asarray(scenes.BOARD_HALF)))
+        plan.update(
+            marks=marks,
+            wipe=jnp.array(1.0),
+            corners=_box_corners(lay.target, jnp.asarray(scenes.BOARD_HALF)),
+        )
     else:
         raise ValueError(f"unknown task '{task}'; valid tasks: {', '.join(TASKS)}")
     hr = task_defs.HOME_RANGES
     plan["home"] = jnp.array([_u(k[1], hr["x"]), _u(k[2], hr["y"]), _u(k[3], hr["z"])])
-    plan["home_rot"] = kin.axis_angle_to_matrix(ref[0, 3:6])  # rest pose already oriented for the task
+    plan["home_rot"] = kin.axis_angle_to_matrix(
+        ref[0, 3:6]
+    )  # rest pose already oriented for the task
     return plan
 
 
@@ -177,7 +192,9 @@ def _wrist_targets(plan, times, t_app, t_knots, u_knots):
         prog = jnp.clip((u - u_on) / jnp.maximum(u_end - u_on, 1e-3), 0.0, 1.0) * (u >= u_on)
         a0, a1 = plan["angles"][0], plan["angles"][1]
         rz = rot_z((a1 - a0) * prog * plan["hinge"])
-        disp = jnp.where((u >= u_on) & ~approach, _ref_at(plan, jnp.minimum(u, u_end))[0] - p_on, 0.0)
+        disp = jnp.where(
+            (u >= u_on) & ~approach, _ref_at(plan, jnp.minimum(u, u_end))[0] - p_on, 0.0
+        )
         g = plan["hinge_pos"]
         corners = jax.vmap(lambda x: g + rz @ (x - g))(plan["corners"]) + disp * plan["attach"]
         near = jnp.linalg.norm((plan["marks"] - pos)[:, :2], axis=1) < 0.03
@@ -375,12 +392,3 @@ def generate_videos(task: str, n: int, seed: int) -> list[Priors]:
         )
         for i, a in enumerate(generate_arrays(task, n, seed))
     ]
-
-
-def generate_video(task: str, seed: int) -> tuple[Priors, dict]:
-    """One video and its metadata (`task`, `source`, `fps`)."""
-    return generate_videos(task, 1, seed)[0], {
-        "task": task,
-        "source": f"synthetic:{seed}",
-        "fps": FPS,
-    }

@@ -27,7 +27,7 @@ def _reference(task="open_drawer", seed=3):
 
 def test_plan_of_a_slow_trajectory_is_the_trajectory():
     traj = _reference()
-    slow = np.repeat(traj, 4, axis=0)[:: 2][: 2 * STEPS]  # twice as slow, 48 rows
+    slow = np.repeat(traj, 4, axis=0)[::2][: 2 * STEPS]  # twice as slow, 48 rows
     plan = np.asarray(feasible.feasible_plans(jnp.asarray(slow[None]), DT)[0])
     err = np.linalg.norm(plan[:, :3] - slow[:, :3], axis=1)
     assert err[1:].max() < 0.01, err.max()  # tracked within a centimetre after the first row

@@ -132,7 +132,10 @@ def test_finished_trial_is_read_back_from_the_log_without_simulating(learned, tm
     robot = FirstFailsRobot()
     live = runner(robot, ExecutionLog(path)).run_trial(0, None, jax.random.PRNGKey(5))
     assert sims == [CFG.population] and len(robot.sent) == 1 + CFG.executions + 1
-    assert {live["no_iteration"], live["iteration_1"]} == {False, True}  # G(v_init) failed, the policy succeeded
+    assert {live["no_iteration"], live["iteration_1"]} == {
+        False,
+        True,
+    }  # G(v_init) failed, the policy succeeded
     assert live["executed_1"] == CFG.executions
 
     sims.clear()

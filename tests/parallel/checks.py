@@ -254,7 +254,9 @@ def check_tscem_plans():
     np.testing.assert_allclose(np.asarray(sharded[0]), np.asarray(gens), atol=1e-5)
     np.testing.assert_allclose(np.asarray(sharded[1]), np.asarray(plans), atol=1e-5)
     np.testing.assert_allclose(np.asarray(sharded[2]), np.asarray(starts), atol=1e-4)
-    print(f"tscem_plans: max plan diff {np.abs(np.asarray(sharded[1]) - np.asarray(plans)).max():.2e}")
+    print(
+        f"tscem_plans: max plan diff {np.abs(np.asarray(sharded[1]) - np.asarray(plans)).max():.2e}"
+    )
 
 
 # --- data-parallel training ----------------------------------------------------------------

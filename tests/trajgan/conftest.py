@@ -12,10 +12,9 @@ import pytest
 
 sys.path.insert(0, str(Path(__file__).parent))
 
-from tests.trajgan.trajgan_fixture import dataset  # noqa: E402
-
 from cia_jax.trajgan.model import TrajGANConfig  # noqa: E402
 from cia_jax.trajgan.train import train  # noqa: E402
+from tests.trajgan.trajgan_fixture import dataset  # noqa: E402
 
 
 @pytest.fixture(scope="session")

@@ -5,10 +5,10 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 import numpy as np
-from tests.trajgan.trajgan_fixture import reach_close_lift, resample_np
 
 from cia_jax.priors.format import pad_batch, priors_from_arrays
 from cia_jax.trajgan.data import fit_normalizer, resample_traj, trajectories_from_priors
+from tests.trajgan.trajgan_fixture import reach_close_lift, resample_np
 
 
 def _priors(traj: np.ndarray):
