@@ -3,8 +3,9 @@
 Every position is in the anchor frame (x forward, y left, z up, metres): the pelvis for a
 human, the robot origin for the robot (see `cia_jax/sim/rm65.py`). Ranges are `(low, high)`
 of uniform draws. The human demonstrations and the robot scenes draw from the same ranges,
-so that the relative motion of wrist and anchor transfers (Sec. 3.1); evaluation layouts use
-`novel=True`, which widens every range by `NOVEL_MARGIN` on both sides.
+so that the relative motion of wrist and anchor transfers (Sec. 3.1). Evaluation layouts are
+fresh draws from the same ranges on seeds no demonstration uses
+(`experiments.pipeline.NOVEL_SEED_OFFSET`).
 """
 
 from __future__ import annotations
@@ -54,8 +55,6 @@ LAYOUT_RANGES = {
         "stroke": (0.08, 0.12),  # half-length of the wiping stroke along y
     },
 }
-
-NOVEL_MARGIN = 0.0  # evaluation layouts are fresh draws; positions never seen in training
 
 
 def check_task(name: str) -> str:

@@ -226,10 +226,3 @@ def embed(params: dict, priors: Priors, config: IAAConfig = IAAConfig()) -> jax.
     `jax.vmap(embed, in_axes=(None, 0, None))` over a `pad_batch` result.
     """
     return embed_frames(params, priors, jnp.arange(priors.length), config)
-
-
-def make_embed(config: IAAConfig):
-    """`embed` with `config` bound: `(params, priors) -> [T, out_dim]`, jitted."""
-    return jax.jit(
-        lambda params, priors: embed_frames(params, priors, jnp.arange(priors.length), config)
-    )

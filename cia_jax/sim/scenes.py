@@ -24,7 +24,7 @@ from flax import struct
 from mujoco import mjx
 
 from cia_jax.sim import hand, model
-from cia_jax.tasks import LAYOUT_RANGES, TASKS, check_task
+from cia_jax.tasks import LAYOUT_RANGES, check_task
 
 N_MARKS = 8
 SHAPES = ("box", "sphere", "capsule")
@@ -450,8 +450,3 @@ def to_mj_model(task: str, m: mjx.Model, fields=LAYOUT_FIELDS) -> mujoco.MjModel
     for f in fields:
         getattr(out, f)[...] = np.asarray(getattr(m, f), np.float64)
     return out
-
-
-def all_tasks() -> tuple[str, ...]:
-    """The six task names (`cia_jax.tasks.TASKS`)."""
-    return TASKS
