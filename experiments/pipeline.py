@@ -17,6 +17,8 @@ from pathlib import Path
 import jax
 import numpy as np
 
+from experiments.workdir import check_stage_config
+
 NOVEL_SEED_OFFSET = 1_000_003  # layouts of evaluation trials never come from the demo seeds
 
 
@@ -42,32 +44,6 @@ def priors_stage(cfg, priors: list, workdir: Path) -> dict:
     return out
 
 
-class WorkdirMismatch(ValueError):
-    """The workdir holds checkpoints of a different configuration (one-line message)."""
-
-
-def _same_config(path: Path, current: dict, what: str) -> None:
-    """Refuses to resume from `path`'s checkpoint when it was written by another config."""
-    if not path.exists():
-        return
-    try:
-        stored = json.loads(path.read_text())
-    except (json.JSONDecodeError, UnicodeDecodeError) as e:
-        raise WorkdirMismatch(
-            f"{path}: not valid JSON ({e}); use --force-new to start over"
-        ) from None
-    if json.loads(json.dumps(current)) != stored:
-        diff = sorted(
-            k
-            for k in set(stored) | set(current)
-            if stored.get(k) != json.loads(json.dumps(current)).get(k)
-        )
-        raise WorkdirMismatch(
-            f"{path}: the {what} checkpoint in this workdir was trained with another config "
-            f"(differs in {', '.join(diff[:5])}); use a fresh --workdir or delete {path.parent}"
-        )
-
-
 def learn_stage(cfg, priors: list, workdir: Path):
     """IAAformer + TrajGAN + directions + human embeddings (`cia_jax.adapt.host.Learned`)."""
     from cia_jax.adapt.host import Learned
@@ -87,7 +63,7 @@ def learn_stage(cfg, priors: list, workdir: Path):
     _say(
         f"[learn] IAAformer: {acfg.epochs} epochs x {acfg.steps_per_epoch} steps on {len(priors)} videos"
     )
-    _same_config(workdir / "iaa" / "config.json", acfg.to_dict(), "IAAformer")
+    check_stage_config(workdir / "iaa" / "config.json", acfg.to_dict(), "IAAformer")
     state = align_train.train(acfg, workdir / "iaa", priors)
     mcfg = peers.get_method(acfg.method).model_config(acfg.model)
     t1 = time.time()
@@ -101,7 +77,7 @@ def learn_stage(cfg, priors: list, workdir: Path):
     _say(
         f"[learn] TrajGAN: {gcfg.num_steps} steps on {data.shape[0]} trajectories of {cfg.traj_steps} steps"
     )
-    _same_config(workdir / "trajgan" / "config.json", gan_config_dict(gcfg), "TrajGAN")
+    check_stage_config(workdir / "trajgan" / "config.json", gan_config_dict(gcfg), "TrajGAN")
     from experiments import curves
 
     on_chunk = curves.TrajGANCurves(

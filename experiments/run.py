@@ -187,7 +187,7 @@ def main(argv: list[str] | None = None) -> int:
 
     try:
         return pipeline.run(cfg, priors, workdir, stages, args, t_start=t0)
-    except (pipeline.WorkdirMismatch, LogError, CheckpointError) as e:
+    except (WorkdirError, LogError, CheckpointError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
     except ControllerUnavailable as e:  # nothing was executed or recorded: the log is intact

@@ -71,6 +71,31 @@ def differing_keys(stored: dict, current: dict) -> list[str]:
     return sorted(k for k in keys if stored.get(k, "<absent>") != current.get(k, "<absent>"))
 
 
+def read_config(path: Path) -> dict:
+    """The JSON config stored at `path`; a one-line `WorkdirError` naming it if unreadable."""
+    try:
+        return json.loads(Path(path).read_text())
+    except (json.JSONDecodeError, UnicodeDecodeError) as e:
+        msg = e.msg if isinstance(e, json.JSONDecodeError) else e.reason
+        raise WorkdirError(
+            f"{path}: not valid JSON ({msg}); use --force-new to start over"
+        ) from None
+
+
+def check_stage_config(path: Path, current: dict, what: str) -> None:
+    """Refuses to resume from a stage checkpoint (`path`: its `config.json`) that another
+    config wrote; nothing to check when the stage has no checkpoint yet."""
+    path = Path(path)
+    if not path.exists():
+        return
+    diff = differing_keys(read_config(path), current)
+    if diff:
+        raise WorkdirError(
+            f"{path}: the {what} checkpoint in this workdir was trained with another config "
+            f"(differs in {', '.join(diff[:5])}); use a fresh --workdir or delete {path.parent}"
+        )
+
+
 def _move_aside(workdir: Path) -> Path:
     stamp = time.strftime("%Y%m%d-%H%M%S")
     aside = workdir.with_name(f"{workdir.name}.old-{stamp}")
@@ -105,12 +130,7 @@ def open_run(workdir: Path, config: dict, force_new: bool = False, say=print) ->
         os.close(old_fd)
         say(f"[workdir] --force-new: moved the old {workdir} to {aside}")
     elif path.exists():
-        try:
-            stored = json.loads(path.read_text())
-        except (json.JSONDecodeError, UnicodeDecodeError) as e:
-            raise WorkdirError(
-                f"{path}: not valid JSON ({e.msg}); use --force-new to start over"
-            ) from None
+        stored = read_config(path)
         diff = differing_keys(stored, config)
         if diff:
             shown = ", ".join(

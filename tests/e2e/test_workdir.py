@@ -14,7 +14,7 @@ import time
 import pytest
 
 from experiments.configs import get_config
-from experiments.workdir import WorkdirError, lock, open_run, unlock
+from experiments.workdir import WorkdirError, check_stage_config, lock, open_run, unlock
 
 HOLD = "import sys, time; from experiments.workdir import lock; lock(sys.argv[1]); print('locked', flush=True); time.sleep(120)"
 
@@ -125,3 +125,22 @@ def test_tables_refuse_a_task_workdir_another_run_holds(tmp_path, table):
     )
     assert "Traceback" not in r.stderr
     assert sorted(os.listdir(tmp_path / "grasp")) == [".lock"]
+
+
+def test_stage_checkpoint_of_another_config_is_refused_by_name(tmp_path):
+    """A stage checkpoint (`iaa/`, `trajgan/`) resumes only under the config that wrote it."""
+    path = tmp_path / "iaa" / "config.json"
+    check_stage_config(path, {"lr": 1e-3}, "IAAformer")  # no checkpoint yet: nothing to check
+    path.parent.mkdir()
+    path.write_text(json.dumps({"lr": 1e-3, "layers": 2}))
+    check_stage_config(path, {"lr": 1e-3, "layers": 2}, "IAAformer")
+    with pytest.raises(WorkdirError) as e:
+        check_stage_config(path, {"lr": 3e-4, "layers": 2, "heads": 4}, "IAAformer")
+    assert str(e.value) == (
+        f"{path}: the IAAformer checkpoint in this workdir was trained with another config "
+        f"(differs in heads, lr); use a fresh --workdir or delete {path.parent}"
+    )
+    path.write_bytes(b'{"lr": 0.001, "lay')  # torn
+    with pytest.raises(WorkdirError, match=r"config\.json: not valid JSON \(Unterminated string"):
+        check_stage_config(path, {"lr": 1e-3}, "IAAformer")
+    assert path.read_bytes() == b'{"lr": 0.001, "lay'  # nothing repaired
