@@ -20,11 +20,33 @@ def test_unknown_task_is_one_line_error(capsys):
     assert "--trials" in capsys.readouterr().err
 
 
-def test_paper_numbers_cover_every_task_and_row():
-    for row in table1.PAPER_TABLE_I.values():
-        assert set(row) == set(table1.COLUMN)
-    assert table1.PAPER_TABLE_I["iteration_2"]["grasp"] == 0.90  # Table I, CIA-w/-2Iter
-    assert table5.PAPER_TABLE_V["no_inversion"] == {"grasp": 0.27, "open_drawer": 0.17}
+def test_table_puts_each_paper_number_beside_its_own_cell(tmp_path):
+    """`write_table` renders method x task cells as `ours (paper)`: each paper number lands in
+    its own method's row and task's column, and a method the paper lacks shows ours alone."""
+    tasks = ["grasp", "open_drawer"]
+    methods = ["iteration_2", "no_iteration", "cql_ours"]
+    ours = {
+        t: {m: 0.1 * (i + 1) + 0.01 * j for i, m in enumerate(methods)} for j, t in enumerate(tasks)
+    }
+    paper = {m: dict(table1.PAPER_TABLE_I[m]) for m in methods[:2]}
+    labels = {m: m.upper() for m in methods}
+    table1.write_table(
+        tmp_path / "t", "T", methods, labels, ours, paper, dict.fromkeys(tasks, 3), {}
+    )
+    rows = (tmp_path / "t.md").read_text().splitlines()
+    header = [c.strip() for c in rows[4].strip("|").split("|")]
+    assert header == ["Method", table1.COLUMN["grasp"], table1.COLUMN["open_drawer"]]
+    cells = {
+        r.split("|")[1].strip(): [c.strip() for c in r.strip("|").split("|")[1:]] for r in rows[6:9]
+    }
+    assert cells["ITERATION_2"] == [
+        "0.10 (0.90)",
+        f"0.11 ({paper['iteration_2']['open_drawer']:.2f})",
+    ]
+    assert cells["NO_ITERATION"][1] == f"0.21 ({paper['no_iteration']['open_drawer']:.2f})"
+    assert cells["CQL_OURS"] == ["0.30", "0.31"]
+    assert rows[9] == "| Trials | 3 | 3 |"
+    assert json.loads((tmp_path / "t.json").read_text())["paper"] == paper
 
 
 def _quick_grasp(module: str, workdir) -> subprocess.CompletedProcess:
@@ -62,14 +84,22 @@ def test_table1_quick_end_to_end(tmp_path):
 def test_table5_quick_end_to_end_and_read_back(tmp_path):
     _quick_grasp("table5", tmp_path)
     out = json.loads((tmp_path / "table5_quick.json").read_text())
-    assert set(out["success_rate"]["grasp"]) == {"no_inversion", "no_interactions", "no_iaaformer", "cia"}
+    assert set(out["success_rate"]["grasp"]) == {
+        "no_inversion",
+        "no_interactions",
+        "no_iaaformer",
+        "cia",
+    }
     logs = sorted((tmp_path / "grasp" / "baselines").glob("*_plan_executions.jsonl"))
     assert [p.name for p in logs] == ["cia_plan_executions.jsonl", "no_iaaformer_plan_executions.jsonl",
                                       "no_inversion_plan_executions.jsonl"]  # fmt: skip
     before = [p.read_bytes() for p in logs]
     again = _quick_grasp("table5", tmp_path)
     # every finished trial is read from its log: same table, nothing executed or appended
-    assert json.loads((tmp_path / "table5_quick.json").read_text())["success_rate"] == out["success_rate"]
+    assert (
+        json.loads((tmp_path / "table5_quick.json").read_text())["success_rate"]
+        == out["success_rate"]
+    )
     assert [p.read_bytes() for p in logs] == before
     assert again.stdout.count("read back, nothing simulated or executed") == 3
 

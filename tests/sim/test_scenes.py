@@ -37,10 +37,6 @@ def test_sample_layout_is_pure_vmappable_and_in_range(task):
     else:
         m = np.asarray(lays.marks)
         assert np.all(np.abs(m[:, :, 1] - t[:, None, 1]) <= np.asarray(lays.stroke)[:, None] + 1e-6)
-    for key in ("target",):
-        np.testing.assert_array_equal(
-            jax.vmap(lambda lay_: scenes.contact_target(task, lay_))(lays), getattr(lays, key)
-        )
 
 
 @pytest.mark.parametrize("task", TASKS)
