@@ -46,7 +46,9 @@ def main(argv: list[str] | None = None) -> int:
     if not paths:
         sys.stderr.write("usage: python -m experiments.reward_auc LOG.jsonl [LOG.jsonl ...]\n")
         return 2
-    print("| log | within-trial AUC (trials) | best-rewarded candidate succeeds | candidate success | executions |")
+    print(
+        "| log | within-trial AUC (trials) | best-rewarded candidate succeeds | candidate success | executions |"
+    )
     print("|---|---|---|---|---|")
     for p in paths:
         if not p.exists():

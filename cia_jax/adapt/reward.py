@@ -53,7 +53,9 @@ def alignment_fitness(
     z_r = embed_batch(params, robot, config)
 
     def one(z, m):
-        d = jax.vmap(alignment_distance, in_axes=(None, 0, None, 0))(z, z_human[idx], m, mask_human[idx])
+        d = jax.vmap(alignment_distance, in_axes=(None, 0, None, 0))(
+            z, z_human[idx], m, mask_human[idx]
+        )
         return -jnp.mean(d)
 
     return jax.vmap(one)(z_r, robot.mask)
