@@ -13,8 +13,11 @@ host planned in MJX and what the "robot" does differ as they would on hardware:
   drawn per execution from the scene, the seed and the execution's id (`execution_id`, the
   log record's `tNNN/iK/eJJJ`), never from a counter in this object: a resumed run, which
   reads earlier executions back instead of executing them, draws the same delays;
-- camera calibration error: the recorded 2D keypoints and object box are shifted and scaled
-  in the image (`camera_shift`, `camera_scale`), fixed per scene.
+- camera: the execution is filmed by the scene's recording camera
+  (`cia_jax.sim.camera.recording_camera` of the layout the host believes, the camera the
+  host's rollouts film with; it stays where it was placed when the object is displaced), and
+  the recorded 2D keypoints and object box get a calibration error, shifted and scaled in the
+  image (`camera_shift`, `camera_scale`), fixed per scene.
 
 The success flag comes from the task's detector on the true (perturbed) scene. Every
 trajectory first passes the shared safety checks, exactly as on the real arm.
@@ -36,7 +39,7 @@ from cia_jax.hardware.realman import resample
 from cia_jax.hardware.safety import SafetyConfig, check_trajectory, resolve_start, well_formed
 from cia_jax.priors.format import Priors
 from cia_jax.priors.kinematics import unwrap_axis_angle
-from cia_jax.sim import control, randomize, scenes
+from cia_jax.sim import camera, control, randomize, scenes
 from cia_jax.sim import model as sim_model
 from cia_jax.sim.rollout import ik_seeds, rollout_c
 
@@ -173,7 +176,7 @@ class SimRobot(AdapterBase):
             k = jax.random.fold_in(_scene_key(layout, self.seed + 1), _id_int(execution_id))
             delay = int(jax.random.randint(k, (), 0, self.max_delay_steps + 1))
         res = rollout_c(self.task, true, jnp.asarray(traj, jnp.float32), self.substeps, mj=mj,
-                        ctrl_delay=delay, q0=q0)  # fmt: skip
+                        ctrl_delay=delay, q0=q0, cam=camera.recording_camera(layout))  # fmt: skip
 
         def cam(x):
             return jnp.clip((x - 0.5) * scale + 0.5 + jnp.asarray(shift, x.dtype), 0.0, 1.0)

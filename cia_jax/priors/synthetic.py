@@ -24,6 +24,7 @@ import numpy as np
 
 from cia_jax import tasks as task_defs
 from cia_jax.priors import kinematics as kin
+from cia_jax.priors.camera import sample_camera
 from cia_jax.priors.format import Priors, priors_from_arrays
 from cia_jax.priors.smoothing import smooth_priors_arrays
 from cia_jax.sim.rm65 import rot_z
@@ -280,16 +281,8 @@ def _render(plan: dict, key: jax.Array) -> dict:
     base_pose = base_pose.at[15].add(jnp.array([0.0, 0.0, -1.2]))  # left arm hangs down
     body_pose = _arm_ik(pos, rot, offsets, base_pose)
     # Camera: random viewpoint in front of the person, looking between pelvis and object.
-    az = jax.random.uniform(k[7], (), minval=-1.0, maxval=1.0)
-    el = jax.random.uniform(k[8], (), minval=0.1, maxval=0.6)
-    dist = jax.random.uniform(k[9], (), minval=1.6, maxval=2.4)
-    look = 0.5 * plan["target"] + jnp.array([0.0, 0.0, 0.1])
-    eye = look + dist * jnp.array(
-        [jnp.cos(el) * jnp.cos(az), jnp.cos(el) * jnp.sin(az), jnp.sin(el)]
-    )
-    world_to_cam = kin.look_at(eye, look, jnp.array([0.0, 0.0, 1.0]))
-    focal = jnp.full(2, 1.0) * jax.random.uniform(k[10], (), minval=0.9, maxval=1.2)
-    center = 0.5 + jax.random.normal(k[11], (2,)) * 0.01
+    cam = sample_camera(k[7:12], plan["target"])
+    eye, world_to_cam, focal, center = cam.eye, cam.world_to_cam, cam.focal, cam.center
     c = jnp.asarray(kin.SMPL_TO_ANCHOR, jnp.float32)
     root = world_to_cam @ c  # body canonical -> camera
     global_orient = jnp.broadcast_to(kin.matrix_to_axis_angle(root), (T_MAX, 3))

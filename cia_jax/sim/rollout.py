@@ -6,9 +6,13 @@ model, the arm starts at the IK solution of `traj[0]`, then `lax.scan` over the 
 runs one differential-IK control period per row (`control.ik_step`) and `substeps` physics
 steps inside it (arm joint targets interpolated linearly, hand targets from the gripper
 command). After every row it records the robot priors (tcp in the anchor frame, its image
-position through the scene camera, hand-object contact, the object's image box) and task
-progress. `rollout_c` runs the same controller on `mujoco.mj_step` for the simulated robot
-adapter and for the MJX-vs-C test. Control period = `substeps * model.TIMESTEP` seconds.
+position through the recording camera, hand-object contact, the object's image box) and task
+progress. The recording camera (`camera.recording_camera(layout)`, a third-person camera drawn
+per scene like the human videos' cameras) is the default; every rollout function takes an
+optional `cam` (`priors.camera.PinholeCamera`, batched like the layouts) to film it with
+another (the head camera `camera.head_camera()`, a calibrated one). `rollout_c` runs the
+same controller on `mujoco.mj_step` for the simulated robot adapter and for the MJX-vs-C
+test. Control period = `substeps * model.TIMESTEP` seconds.
 """
 
 from __future__ import annotations
@@ -24,6 +28,7 @@ import numpy as np
 from flax import struct
 from mujoco import mjx
 
+from cia_jax.priors.camera import PinholeCamera
 from cia_jax.priors.format import Priors
 from cia_jax.priors.kinematics import matrix_to_axis_angle
 from cia_jax.sim import camera, control, hand, model, randomize, rm65, scenes, success
@@ -115,8 +120,9 @@ def _box_corners(task: str, geom_size: jax.Array, layout: scenes.Layout, v: Stat
     return v.geom_xpos[gid] + (signs * ext) @ v.geom_xmat[gid].T
 
 
-def observe(task, geom_size, layout, v: StateView, qpos0, erased):
-    """Priors row, progress and diagnostics of one state; returns `(obs dict, erased)`."""
+def observe(task, geom_size, layout, v: StateView, qpos0, erased, cam: PinholeCamera):
+    """Priors row, progress and diagnostics of one state, the keypoint and box seen by `cam`;
+    returns `(obs dict, erased)`."""
     i = scenes.ids(task)
     ng = v.geom_xpos.shape[0]
     is_hand = jnp.zeros(ng, bool).at[i["hand_geoms"]].set(True)
@@ -129,9 +135,9 @@ def observe(task, geom_size, layout, v: StateView, qpos0, erased):
     obs = dict(
         tcp=tcp,
         rot=matrix_to_axis_angle(v.site_xmat[i["tcp"]]),
-        kp=camera.project(tcp)[None, :],
+        kp=camera.project(tcp, cam)[None, :],
         contact=ho.any().astype(jnp.float32),
-        box=camera.box_of(_box_corners(task, geom_size, layout, v)),
+        box=camera.box_of(_box_corners(task, geom_size, layout, v), cam),
         progress=success.progress(task, v.qpos, qpos0, erased),
         n_contact=ho.sum().astype(jnp.int32),
         q=v.qpos[i["arm_qpos"]],
@@ -200,6 +206,7 @@ def rollout(
     substeps: int,
     dr_key: jax.Array | None = None,
     q0: jax.Array | None = None,
+    cam: PinholeCamera | None = None,
 ) -> RolloutResult:
     """One MJX rollout of `traj [steps, 7]` in `layout` (pure; jit / vmap it).
 
@@ -211,8 +218,10 @@ def rollout(
       substeps: physics steps per trajectory row (static).
       dr_key: optional PRNG key for `randomize.randomize` (domain randomisation).
       q0: optional `[6]` start joints carried with the plan (else `control.start_joints`).
+      cam: optional camera filming the execution (else `camera.recording_camera(layout)`).
     """
     dt = substeps * model.TIMESTEP
+    cam = camera.recording_camera(layout) if cam is None else cam
     m, qpos0, q0 = initial_state(task, m, layout, traj, dt, q0)
     if dr_key is not None:
         m = randomize.randomize(m, dr_key)
@@ -231,7 +240,7 @@ def rollout(
             return mjx.step(m, d.replace(ctrl=ctrl)), None
 
         d, _ = jax.lax.scan(sub, d, jnp.arange(substeps, dtype=jnp.float32))
-        obs, erased = observe(task, m.geom_size, layout, view_mjx(d), qpos0, erased)
+        obs, erased = observe(task, m.geom_size, layout, view_mjx(d), qpos0, erased, cam)
         return (d, q_next, erased), (obs, q_next)
 
     _, (obs, q_cmd) = jax.lax.scan(period, (d, q0, erased0), traj)
@@ -240,24 +249,28 @@ def rollout(
 
 @functools.cache
 def make_rollout(task: str, steps: int, substeps: int, domain_rand: bool = False):
-    """Cached jitted `fn(layout, traj[, dr_key][, q0]) -> RolloutResult` for `traj [steps, 7]`
-    (`q0 [6]`: the plan's start joints; omitted, the start branch is searched)."""
+    """Cached jitted `fn(layout, traj[, dr_key][, q0][, cam]) -> RolloutResult` for `traj
+    [steps, 7]` (`q0 [6]`: the plan's start joints; omitted, the start branch is searched;
+    `cam`: the camera filming it, omitted the scene's recording camera)."""
     scenes.mj_model(scenes.check_task(task))
     m = scenes.mjx_model(task)
     if domain_rand:
-        return jax.jit(lambda lay, tr, key, q0=None: rollout(task, m, lay, tr, substeps, key, q0))
-    return jax.jit(lambda lay, tr, q0=None: rollout(task, m, lay, tr, substeps, q0=q0))
+        return jax.jit(
+            lambda lay, tr, key, q0=None, cam=None: rollout(task, m, lay, tr, substeps, key, q0, cam)
+        )
+    return jax.jit(lambda lay, tr, q0=None, cam=None: rollout(task, m, lay, tr, substeps, q0=q0, cam=cam))
 
 
 @functools.cache
 def make_batched_rollout(task: str, steps: int, substeps: int, domain_rand: bool = False):
     """Cached jitted `vmap` of `make_rollout`: layouts `[B]`, trajectories `[B, steps, 7]`,
-    optional start joints `[B, 6]` (last argument)."""
+    optional start joints `[B, 6]` and cameras `[B]` (the last arguments)."""
     m = scenes.mjx_model(scenes.check_task(task))
     if domain_rand:
-        f = lambda lay, tr, key, q0=None: rollout(task, m, lay, tr, substeps, key, q0)
+        f = lambda lay, tr, key, q0=None, cam=None: rollout(task, m, lay, tr, substeps, key, q0, cam)
         return jax.jit(jax.vmap(f))
-    return jax.jit(jax.vmap(lambda lay, tr, q0=None: rollout(task, m, lay, tr, substeps, q0=q0)))
+    f = lambda lay, tr, q0=None, cam=None: rollout(task, m, lay, tr, substeps, q0=q0, cam=cam)
+    return jax.jit(jax.vmap(f))
 
 
 # --- MuJoCo C twin -----------------------------------------------------------------------
@@ -296,12 +309,13 @@ def _c_controls(task: str, substeps: int):
 @functools.cache
 def _c_observe(task: str, substeps: int):
     """Jitted `(geom_size [B, ngeom, 3], layouts [B], views StateView [B, T], qpos0 [B, nq],
-    q_cmd [B, T, 6]) -> RolloutResult [B]`: the observer scanned over each rollout's periods."""
+    q_cmd [B, T, 6], cams PinholeCamera [B]) -> RolloutResult [B]`: the observer scanned over
+    each rollout's periods."""
     dt = substeps * model.TIMESTEP
 
-    def one(gs, lay, views, qpos0, q_cmd):
+    def one(gs, lay, views, qpos0, q_cmd, cam):
         def period(erased, v):
-            obs, erased = observe(task, gs, lay, v, qpos0, erased)
+            obs, erased = observe(task, gs, lay, v, qpos0, erased, cam)
             return erased, obs
 
         _, obs = jax.lax.scan(period, jnp.zeros(scenes.N_MARKS, bool), views)
@@ -338,6 +352,7 @@ def rollout_c_batch(
     models: list[mujoco.MjModel] | None = None,
     ctrl_delays=None,
     on_period=None,
+    cams: PinholeCamera | None = None,
 ) -> RolloutResult:
     """`B` rollouts on MuJoCo C (float64 physics, float32 controller and observer).
 
@@ -353,6 +368,8 @@ def rollout_c_batch(
         actuators this late; until then the initial command holds).
       on_period: optional callback `(b, period, mujoco.MjData)` with the state after each
         control period of rollout `b` (rendering); the state is restored from the rollout.
+      cams: optional `PinholeCamera` with a leading `[B]` filming each rollout (else each
+        layout's `camera.recording_camera`).
 
     Returns:
       `RolloutResult` with a leading `[B]`, as `make_batched_rollout` gives.
@@ -409,7 +426,10 @@ def rollout_c_batch(
     stacked = jax.tree_util.tree_map(lambda *x: jnp.asarray(np.stack(x)), *views)
     gs = jnp.asarray(np.stack([np.asarray(mj.geom_size, np.float32) for mj in models]))
     assert gs.shape[1] == ngeom
-    return _c_observe(task, substeps)(gs, layouts, stacked, jnp.asarray(qpos0, jnp.float32), q_cmd)
+    if cams is None:
+        cams = jax.vmap(camera.recording_camera)(layouts)
+    qpos0 = jnp.asarray(qpos0, jnp.float32)
+    return _c_observe(task, substeps)(gs, layouts, stacked, qpos0, q_cmd, cams)
 
 
 def rollout_c(
@@ -421,6 +441,7 @@ def rollout_c(
     ctrl_delay: int = 0,
     on_period=None,
     q0=None,
+    cam: PinholeCamera | None = None,
 ) -> RolloutResult:
     """One rollout on `mujoco.mj_step` (float64 physics, float32 controller and observer): the
     batch of one of `rollout_c_batch`.
@@ -432,6 +453,7 @@ def rollout_c(
       ctrl_delay: actuation delay in physics steps (controls reach the actuators this late).
       on_period: optional callback `(period, mujoco.MjData)` after each control period.
       q0: optional `[6]` start joints carried with the plan (else `control.start_joints`).
+      cam: optional camera filming it (else `camera.recording_camera(layout)`).
     """
     lays = jax.tree_util.tree_map(lambda x: jnp.asarray(x)[None], layout)
     res = rollout_c_batch(
@@ -443,13 +465,14 @@ def rollout_c(
         models=None if mj is None else [mj],
         ctrl_delays=[ctrl_delay],
         on_period=None if on_period is None else (lambda b, t, d: on_period(t, d)),
+        cams=None if cam is None else jax.tree_util.tree_map(lambda x: jnp.asarray(x)[None], cam),
     )
     return jax.tree_util.tree_map(lambda x: x[0], res)
 
 
 def make_batched_rollout_c(task: str, steps: int, substeps: int):
-    """`fn(layouts [B], trajs [B, steps, 7], q0s [B, 6] | None) -> RolloutResult [B]` on
-    MuJoCo C (`rollout_c_batch`).
+    """`fn(layouts [B], trajs [B, steps, 7], q0s [B, 6] | None, cams [B] | None) ->
+    RolloutResult [B]` on MuJoCo C (`rollout_c_batch`).
 
     The drop-in for `make_batched_rollout` on a machine without an accelerator: the same
     controller and observer, float64 physics in MuJoCo's threaded `rollout`, one laid-out
@@ -458,14 +481,14 @@ def make_batched_rollout_c(task: str, steps: int, substeps: int):
     """
     scenes.check_task(task)
 
-    def batched(layouts, trajs, q0s=None):
+    def batched(layouts, trajs, q0s=None, cams=None):
         trajs = np.asarray(trajs, np.float32)
         if trajs.ndim != 3 or trajs.shape[1:] != (steps, 7):
             raise ValueError(
                 f"make_batched_rollout_c({task!r}, {steps}, {substeps}): trajs must be "
                 f"[B, {steps}, 7], got {list(trajs.shape)}"
             )
-        return rollout_c_batch(task, layouts, trajs, substeps, q0s)
+        return rollout_c_batch(task, layouts, trajs, substeps, q0s, cams=cams)
 
     return batched
 
