@@ -32,6 +32,13 @@ class RunConfig:
     cem_iterations: int = 2
     trials: int = 30
     reward_demos: int = 4  # human demonstrations the reward is averaged over
+    # "two_sided": robot -> human and human -> robot nearest-neighbour distances averaged
+    # (coverage of the demonstration's phases); "one_sided": the paper's Eq. reward.
+    reward: str = "two_sided"
+    # The real arm's recording camera, calibrated (`--camera FILE.json`): eye (3, metres,
+    # anchor frame), world-to-camera rotation rows (9; x right, y down, z forward), fx, fy,
+    # cx, cy (pixels), width, height (pixels). Empty: the scene's nominal recording camera.
+    camera_calibration: tuple = ()
     quick: bool = False
 
 

@@ -103,10 +103,19 @@ def make_adapter(args, cfg, steps_dt: float):
 
         return SimRobot(cfg.task, substeps=cfg.substeps, seed=cfg.seed)
     from cia_jax.hardware.realman import RealmanRM65
+    from cia_jax.priors.camera import from_calibration
 
+    cam = None
+    if cfg.camera_calibration:
+        c = [float(x) for x in cfg.camera_calibration]
+        cam = from_calibration(c[0:3], c[3:12], *c[12:18])
+    else:
+        _say("[adapt] no --camera calibration: the real arm's priors are projected through the "
+             "scene's nominal recording camera")  # fmt: skip
     return RealmanRM65(
-        ip=args.robot_ip, port=args.robot_port, dry_run=args.hardware == "dry-run", traj_dt=steps_dt
-    )
+        ip=args.robot_ip, port=args.robot_port, dry_run=args.hardware == "dry-run", traj_dt=steps_dt,
+        camera=cam,
+    )  # fmt: skip
 
 
 def adapt_stage(cfg, learned, workdir: Path, args, on_trial=None) -> dict:
@@ -120,7 +129,8 @@ def adapt_stage(cfg, learned, workdir: Path, args, on_trial=None) -> dict:
     from cia_jax.sim.rollout import default_rollouts, make_batched_simulator
 
     acfg = AdaptConfig(population=cfg.cem_population, executions=cfg.cem_executions, elites=cfg.cem_elites,
-                       iterations=cfg.cem_iterations, directions=cfg.directions, n_demos=cfg.reward_demos)  # fmt: skip
+                       iterations=cfg.cem_iterations, directions=cfg.directions, n_demos=cfg.reward_demos,
+                       reward=cfg.reward)  # fmt: skip
     rollouts = getattr(args, "rollouts", "auto")
     kind = default_rollouts() if rollouts == "auto" else rollouts
     _say(f"[adapt] candidates are rolled out in {'MJX (batched)' if kind == 'mjx' else 'MuJoCo C'}"

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import json
 import os
 import sys
 import time
@@ -54,6 +55,12 @@ def _parser() -> argparse.ArgumentParser:
         help="Realman controller address (--hardware realman/dry-run)",
     )
     ap.add_argument("--robot-port", type=int, default=8080, help="Realman controller port")
+    ap.add_argument("--camera", type=Path, default=None,
+                    help="JSON calibration of the real arm's recording camera: eye [3] (m, robot origin frame), "
+                         "world_to_cam [3][3] (rows x right, y down, z forward), fx, fy, cx, cy, width, height (px)")  # fmt: skip
+    ap.add_argument("--reward", choices=("two_sided", "one_sided"), default=None,
+                    help="alignment reward: two_sided (default; robot->human and human->robot) or "
+                         "one_sided (the paper's Eq. reward)")  # fmt: skip
     ap.add_argument(
         "--trials", type=int, default=None, help="evaluation trials (default: the config's, 30)"
     )
@@ -138,6 +145,19 @@ def main(argv: list[str] | None = None) -> int:
                   f"got {args.population}", file=sys.stderr)  # fmt: skip
             return 2
         cfg = dataclasses.replace(cfg, cem_population=args.population)
+    if args.reward is not None:
+        cfg = dataclasses.replace(cfg, reward=args.reward)
+    if args.camera is not None:
+        try:
+            c = json.loads(args.camera.read_text())
+            rot = [x for row in c["world_to_cam"] for x in row]
+            if len(c["eye"]) != 3 or len(rot) != 9:
+                raise ValueError("eye must have 3 numbers and world_to_cam 3 x 3")
+            flat = (*c["eye"], *rot, *(c[k] for k in ("fx", "fy", "cx", "cy", "width", "height")))
+            cfg = dataclasses.replace(cfg, camera_calibration=tuple(float(x) for x in flat))
+        except (OSError, ValueError, KeyError, TypeError) as e:
+            print(f"error: --camera {args.camera}: {type(e).__name__}: {e}", file=sys.stderr)
+            return 2
     stages = (
         {s.strip() for s in args.stages.split(",")}
         if args.stages != "all"

@@ -371,7 +371,8 @@ def adapt_config(cfg):
     from cia_jax.adapt.host import AdaptConfig
 
     return AdaptConfig(population=cfg.cem_population, executions=cfg.cem_executions, elites=cfg.cem_elites,
-                       iterations=cfg.cem_iterations, directions=cfg.directions, n_demos=cfg.reward_demos)  # fmt: skip
+                       iterations=cfg.cem_iterations, directions=cfg.directions, n_demos=cfg.reward_demos,
+                       reward=cfg.reward)  # fmt: skip
 
 
 def pipeline_rows(ctx: Context):

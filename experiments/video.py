@@ -66,8 +66,8 @@ def trial_layout(task: str, seed: int, trial: int):
     return scenes.sample_layout(task, jax.random.fold_in(novel, trial))
 
 
-@functools.partial(jax.jit, static_argnames=("config", "n_demos"))
-def nearest_frames(params, robot, z_human, mask_human, key, config, n_demos: int):
+@functools.partial(jax.jit, static_argnames=("config", "n_demos", "two_sided"))
+def nearest_frames(params, robot, z_human, mask_human, key, config, n_demos: int, two_sided: bool = True):
     """The reward's demonstrations and the nearest-neighbour alignment to each (pure, jitted).
 
     Args:
@@ -75,6 +75,7 @@ def nearest_frames(params, robot, z_human, mask_human, key, config, n_demos: int
       robot: padded batch `[1, T, ...]` of the execution's priors, rotations unwrapped.
       z_human: `[H, T_h, D]` human embeddings; mask_human: `[H, T_h]`.
       key: the trial's reward key; n_demos: demonstrations the reward averages over (static).
+      two_sided: the reward's direction (static; `RunConfig.reward == "two_sided"`).
 
     Returns:
       `(idx [n_demos], nn [n_demos, T], distance [n_demos], fitness [])`: the demonstrations
@@ -95,11 +96,11 @@ def nearest_frames(params, robot, z_human, mask_human, key, config, n_demos: int
         return jnp.argmax(cos, axis=1), alignment_distance(z, zh, robot.mask[0], mh)
 
     nn, dist = jax.vmap(one)(z_human[idx], mask_human[idx])
-    fit = alignment_fitness(params, robot, z_human, mask_human, key, config, n_demos)[0]
+    fit = alignment_fitness(params, robot, z_human, mask_human, key, config, n_demos, two_sided)[0]
     return idx, nn, dist, fit
 
 
-def align(learned, robot, key: jax.Array, n_demos: int) -> dict:
+def align(learned, robot, key: jax.Array, n_demos: int, two_sided: bool = True) -> dict:
     """Nearest-neighbour alignment of one logged execution with the reward's demonstrations.
 
     Args:
@@ -107,6 +108,7 @@ def align(learned, robot, key: jax.Array, n_demos: int) -> dict:
       robot: the execution's `Priors` (unpadded, `T` frames) as logged.
       key: the trial's reward key (`reward_key`).
       n_demos: demonstrations the reward averages over.
+      two_sided: the reward's direction (`RunConfig.reward == "two_sided"`).
 
     Returns:
       dict with `demo` (index of the closest of the reward's demonstrations), `nn` `[T]` its
@@ -120,7 +122,8 @@ def align(learned, robot, key: jax.Array, n_demos: int) -> dict:
     batch = batch.replace(wrist_rot=jax.vmap(unwrap_axis_angle)(batch.wrist_rot))
     lr = learned
     idx, nn, dist, fit = jax.device_get(
-        nearest_frames(lr.iaa_params, batch, lr.z_human, lr.mask_human, key, lr.iaa_config, n_demos)
+        nearest_frames(lr.iaa_params, batch, lr.z_human, lr.mask_human, key, lr.iaa_config, n_demos,
+                       two_sided)  # fmt: skip
     )
     b = int(np.argmin(dist))
     return {"demo": int(idx[b]), "nn": np.asarray(nn[b]), "distance": float(dist[b]),
@@ -329,7 +332,7 @@ def write_videos(cfg, workdir: Path, learned, humans: list, hardware: str = "sim
             )  # fmt: skip
             spent["replay_render"] += time.time() - tic
             tic = time.time()
-            al = align(learned, logged, key, cfg.reward_demos)
+            al = align(learned, logged, key, cfg.reward_demos, getattr(cfg, "reward", "two_sided") == "two_sided")
             spent["align"] += time.time() - tic
             tic = time.time()
             human = humans[al["demo"]]

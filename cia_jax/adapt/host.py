@@ -48,7 +48,7 @@ import numpy as np
 from cia_jax import fault
 from cia_jax.adapt.candidates import candidate_plans
 from cia_jax.adapt.log import ExecutionLog
-from cia_jax.adapt.reward import alignment_fitness
+from cia_jax.adapt.reward import REWARDS, alignment_fitness
 from cia_jax.adapt.tscem import TSCEM
 from cia_jax.align.model import IAAConfig
 from cia_jax.hardware.base import ControllerFault, SafetyError
@@ -71,6 +71,11 @@ class AdaptConfig:
     min_confidence: float = 0.99
     n_demos: int = 4
     restarts: int = 8
+    reward: str = "two_sided"  # or "one_sided", the paper's Eq. reward (`adapt.reward.REWARDS`)
+
+    def __post_init__(self):
+        if self.reward not in REWARDS:
+            raise ValueError(f"AdaptConfig.reward '{self.reward}'; valid: {', '.join(REWARDS)}")
 
 
 @dataclasses.dataclass
@@ -149,7 +154,8 @@ class TrialRunner:
         if self.fitness_fn is not None:
             return np.asarray(self.fitness_fn(robot, key), np.float32)
         f = alignment_fitness(
-            lr.iaa_params, robot, lr.z_human, lr.mask_human, key, lr.iaa_config, self.cfg.n_demos
+            lr.iaa_params, robot, lr.z_human, lr.mask_human, key, lr.iaa_config, self.cfg.n_demos,
+            two_sided=self.cfg.reward == "two_sided",
         )
         return np.asarray(f)
 

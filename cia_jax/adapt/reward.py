@@ -5,6 +5,14 @@ randomly chosen human demonstration, computed on IAAformer embeddings. We use th
 mean (`cia_jax.align.selection.alignment_distance`, length-independent) averaged over several
 randomly chosen demonstrations, and return `fitness = -distance` (higher is better), the
 convention of `cia_jax.adapt.tscem`.
+
+`two_sided=True` (the default; `REWARDS`, `AdaptConfig.reward`) departs from the paper: the
+paper's sum is one-sided (robot -> human), so an execution that stays in the demonstration's
+rest or approach frames (a static hand, a reach-and-hold) finds near human frames for every
+one of its frames and scores as well as a success. The two-sided distance
+(`cia_jax.align.selection.two_sided_distance`) also averages the human -> robot direction, so
+every phase of the demonstration must be covered by some robot frame. `two_sided=False` is the
+paper's Eq. reward.
 """
 
 from __future__ import annotations
@@ -15,7 +23,7 @@ import jax
 import jax.numpy as jnp
 
 from cia_jax.align.model import IAAConfig, embed
-from cia_jax.align.selection import alignment_distance
+from cia_jax.align.selection import alignment_distance, two_sided_distance
 from cia_jax.priors.format import Priors
 
 
@@ -25,7 +33,10 @@ def embed_batch(params: dict, priors: Priors, config: IAAConfig) -> jax.Array:
     return jax.vmap(embed, in_axes=(None, 0, None))(params, priors, config)
 
 
-@functools.partial(jax.jit, static_argnames=("config", "n_demos"))
+REWARDS = ("two_sided", "one_sided")  # `AdaptConfig.reward`; two_sided is the default
+
+
+@functools.partial(jax.jit, static_argnames=("config", "n_demos", "two_sided"))
 def alignment_fitness(
     params: dict,
     robot: Priors,
@@ -34,6 +45,7 @@ def alignment_fitness(
     key: jax.Array,
     config: IAAConfig,
     n_demos: int = 4,
+    two_sided: bool = True,
 ) -> jax.Array:
     """Fitness `[B]` of robot executions `robot [B, T, ...]` against human embeddings.
 
@@ -45,17 +57,18 @@ def alignment_fitness(
         that candidates of one iteration are ranked on equal terms).
       config: the IAAformer config (static).
       n_demos: demonstrations averaged over (static).
+      two_sided: robot -> human and human -> robot distances averaged (static); False: the
+        paper's one-sided robot -> human distance.
 
     Returns:
       `[B]` negated mean alignment distance (in `[-4, 0]`; higher is better).
     """
     idx = jax.random.choice(key, z_human.shape[0], (n_demos,), replace=n_demos > z_human.shape[0])
     z_r = embed_batch(params, robot, config)
+    dist = two_sided_distance if two_sided else alignment_distance
 
     def one(z, m):
-        d = jax.vmap(alignment_distance, in_axes=(None, 0, None, 0))(
-            z, z_human[idx], m, mask_human[idx]
-        )
+        d = jax.vmap(dist, in_axes=(None, 0, None, 0))(z, z_human[idx], m, mask_human[idx])
         return -jnp.mean(d)
 
     return jax.vmap(one)(z_r, robot.mask)

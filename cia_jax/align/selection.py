@@ -47,6 +47,20 @@ def alignment_distance(
     return jnp.sum(d * w) / jnp.maximum(jnp.sum(w), 1.0)
 
 
+def two_sided_distance(
+    z_r: jax.Array,
+    z_h: jax.Array,
+    mask_r: jax.Array | None = None,
+    mask_h: jax.Array | None = None,
+) -> jax.Array:
+    """Symmetric alignment distance: the mean of `alignment_distance(z_r, z_h)` (every robot
+    frame has a near human frame) and `alignment_distance(z_h, z_r)` (coverage: every human
+    frame, each phase of the demonstration, has a near robot frame). Scalar in `[0, 4]`."""
+    return 0.5 * (
+        alignment_distance(z_r, z_h, mask_r, mask_h) + alignment_distance(z_h, z_r, mask_h, mask_r)
+    )
+
+
 @jax.jit
 def pairwise_distances(z: jax.Array, mask: jax.Array) -> jax.Array:
     """`[V, V]` alignment distances `d(z[a], z[b])` of a padded batch `z: [V, T, D]`."""

@@ -34,11 +34,16 @@ the address and the SDK's return code: nothing is executed or recorded, and the 
 once the arm is back.
 
 Recorded robot priors: wrist_pos / wrist_rot from the reported flange pose converted back to
-the anchor-frame tcp; keypoints_2d the tcp projected by the scene camera (`sim.camera`);
-contact the binary gripper command. The object box is unknown on the real arm: it comes from
-`box_fn(frame, tcp_pos)` (a user detector) when given, else the box of the layout's target
-(`layout.target`, cube of half-size `layout.half`, at least 3 cm) projected by the camera,
-else zeros (and `info["object_box"] = "none"`).
+the anchor-frame tcp; keypoints_2d the tcp projected by the recording camera, the calibrated
+external camera that films the arm from in front as the human videos are filmed (`camera`, a
+`priors.camera.PinholeCamera`, from `priors.camera.from_calibration` of the pose and
+intrinsics in the run config); without one, the scene's nominal recording camera
+(`sim.camera.recording_camera(layout)`, the one the simulator films with; `info["camera"]`
+says which). It is the same projection (`sim.camera.project`) as the simulator's; the
+controller never reads it. Contact is the binary gripper command. The object box is unknown
+on the real arm: it comes from `box_fn(frame, tcp_pos)` (a user detector) when given, else the
+box of the layout's target (`layout.target`, cube of half-size `layout.half`, at least 3 cm)
+projected by the same camera, else zeros (and `info["object_box"] = "none"`).
 
 SDK quirks found against the fake controller (`fake_controller.py`): `rm_set_timeout` is
 global and must precede `rm_create_robot_arm` (its handshake asks 11 queries); `movep_canfd`
@@ -68,6 +73,7 @@ from cia_jax.hardware.base import (
     SafetyReport,
 )
 from cia_jax.hardware.safety import SafetyConfig, check_trajectory, resolve_start, well_formed
+from cia_jax.priors.camera import PinholeCamera
 from cia_jax.priors.format import Priors
 from cia_jax.sim import camera, rm65
 
@@ -196,6 +202,8 @@ class RealmanRM65(AdapterBase):
       max_lag_s: a frame sent later than this after its time is a fault.
       hand_open, hand_closed: the 6 Inspire angles (0-1000) for gripper states 0 and 1.
       box_fn: optional object detector `(frame, tcp_pos [3]) -> box [4]` for the priors.
+      camera: the calibrated recording camera (`priors.camera.from_calibration`); None: the
+        scene's nominal recording camera (`sim.camera.recording_camera(layout)`).
       log_level: SDK log level (0 debug .. 3 error).
       reconnect_attempts: fresh connections tried when the controller stops answering.
       reconnect_wait_s: seconds between them.
@@ -218,6 +226,7 @@ class RealmanRM65(AdapterBase):
         hand_open=HAND_OPEN,
         hand_closed=HAND_CLOSED,
         box_fn: Callable[[int, np.ndarray], np.ndarray] | None = None,
+        camera: PinholeCamera | None = None,
         log_level: int = 3,
         reconnect_attempts: int = 3,
         reconnect_wait_s: float = 1.0,
@@ -231,7 +240,7 @@ class RealmanRM65(AdapterBase):
         self.approach_speed, self.approach_timeout_s = approach_speed, approach_timeout_s
         self.max_lag_s = max_lag_s
         self.hand_open, self.hand_closed = list(hand_open), list(hand_closed)
-        self.box_fn, self.log_level = box_fn, log_level
+        self.box_fn, self.log_level, self.camera = box_fn, log_level, camera
         self.reconnect_attempts, self.reconnect_wait_s = reconnect_attempts, reconnect_wait_s
         self._arm = None
 
@@ -467,22 +476,32 @@ class RealmanRM65(AdapterBase):
             raise ControllerFault(
                 f"RealmanRM65: {type(e).__name__}: {e} at frame {frame}; arm stopped"
             ) from e
-        priors, box_source = self._record(poses, grip.astype(float), layout)
+        priors, box_source, cam_source = self._record(poses, grip.astype(float), layout)
         info = {"t_start": t_wall, "t_end": time.time(), "frames": steps,
                 "period_s": self.period_s, "max_lag_s": float(lags.max()),
                 "dry_run": self.dry_run, "validate_s": t_validate,
                 "safety": report.info}  # fmt: skip
         info["duration_s"] = info["t_end"] - info["t_start"]
-        info["object_box"] = box_source
+        info["object_box"], info["camera"] = box_source, cam_source
         if execution_id is not None:
             info["execution_id"] = execution_id
         return Execution(priors=priors, success=None, info=info)
 
-    def _record(self, poses: np.ndarray, contact: np.ndarray, layout) -> tuple[Priors, str]:
+    def recording_camera(self, layout) -> tuple[PinholeCamera, str]:
+        """`(camera, source)`: the calibrated camera ("calibrated"), else the layout's nominal
+        recording camera ("scene"), else the head camera ("head": no layout, no calibration)."""
+        if self.camera is not None:
+            return self.camera, "calibrated"
+        if getattr(layout, "target", None) is not None:
+            return camera.recording_camera(layout), "scene"
+        return camera.head_camera(), "head"
+
+    def _record(self, poses: np.ndarray, contact: np.ndarray, layout) -> tuple[Priors, str, str]:
         tcp = [flange_pose_to_anchor(p) for p in poses]
         pos = np.stack([t[0] for t in tcp]).astype(np.float32)
         rot = np.stack([t[1] for t in tcp]).astype(np.float32)
-        kp = np.asarray(camera.project(jnp.asarray(pos)))[:, None, :]
+        cam, cam_source = self.recording_camera(layout)
+        kp = np.asarray(camera.project(jnp.asarray(pos), cam))[:, None, :]
         steps = pos.shape[0]
         if self.box_fn is not None:
             box = np.stack([np.asarray(self.box_fn(i, pos[i]), np.float32) for i in range(steps)])
@@ -492,7 +511,8 @@ class RealmanRM65(AdapterBase):
             corners = np.asarray(layout.target, float) + half * np.array(
                 [[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)]
             )
-            box = np.repeat(np.asarray(camera.box_of(jnp.asarray(corners)))[None], steps, 0)
+            box = np.asarray(camera.box_of(jnp.asarray(corners, jnp.float32), cam))
+            box = np.repeat(box[None], steps, 0)
             source = "layout"
         else:
             box, source = np.zeros((steps, 4)), "none"
@@ -501,4 +521,4 @@ class RealmanRM65(AdapterBase):
             keypoints_2d=jnp.asarray(kp, jnp.float32), contact=jnp.asarray(contact, jnp.float32),
             object_box=jnp.asarray(box, jnp.float32), mask=jnp.ones((steps,), bool),
         )  # fmt: skip
-        return priors, source
+        return priors, source, cam_source

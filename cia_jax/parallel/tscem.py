@@ -204,7 +204,7 @@ class MJXAux:
 
 @functools.cache
 def make_mjx_evaluate(
-    task: str, substeps: int, iaa_config: IAAConfig, n_demos: int = 4
+    task: str, substeps: int, iaa_config: IAAConfig, n_demos: int = 4, two_sided: bool = True
 ) -> EvaluateFn:
     """`evaluate_fn(aux: MJXAux, latents [B, 8], key) -> fitness [B]` of the adaptation loop.
 
@@ -215,7 +215,7 @@ def make_mjx_evaluate(
     `aux.layout` with `substeps` physics steps per row, rotations unwrapped in time (as
     `cia_jax.adapt.host.TrialRunner.fitness` does) and the alignment reward
     `cia_jax.adapt.reward.alignment_fitness` against `aux.z_human` (`n_demos` demonstrations
-    drawn with `key`). Cached, so equal arguments give the same function object (and reuse
+    drawn with `key`; `two_sided` as there). Cached, so equal arguments give the same function object (and reuse
     the compiled iteration).
     """
     m = scenes.mjx_model(scenes.check_task(task))
@@ -229,7 +229,8 @@ def make_mjx_evaluate(
         )
         robot = res.priors.replace(wrist_rot=jax.vmap(unwrap_axis_angle)(res.priors.wrist_rot))
         return alignment_fitness(
-            aux.iaa_params, robot, aux.z_human, aux.mask_human, key, iaa_config, n_demos
+            aux.iaa_params, robot, aux.z_human, aux.mask_human, key, iaa_config, n_demos,
+            two_sided=two_sided,
         )
 
     return evaluate
