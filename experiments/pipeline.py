@@ -44,12 +44,28 @@ def priors_stage(cfg, priors: list, workdir: Path) -> dict:
     return out
 
 
+def iaaformer_stage(cfg, priors: list, workdir: Path):
+    """Trains (or resumes) the IAAformer on the human videos `priors` alone, in
+    `workdir/iaa`; returns `(params, IAAConfig)`. Nothing of the robot (rollouts, success
+    labels, simulator state) enters: `priors` are the demonstrations of `--data` or the
+    synthetic generator (`tests/test_human_only.py` checks it)."""
+    from cia_jax.align import peers
+    from cia_jax.align import train as align_train
+
+    acfg = align_train.get_config(quick=cfg.quick, task=cfg.task, seed=cfg.seed)
+    acfg = dataclasses.replace(acfg, epochs=max(1, cfg.align_steps // acfg.steps_per_epoch))
+    _say(
+        f"[learn] IAAformer: {acfg.epochs} epochs x {acfg.steps_per_epoch} steps on {len(priors)} videos"
+    )
+    check_stage_config(workdir / "iaa" / "config.json", acfg.to_dict(), "IAAformer")
+    state = align_train.train(acfg, workdir / "iaa", priors)
+    return state.params, peers.get_method(acfg.method).model_config(acfg.model)
+
+
 def learn_stage(cfg, priors: list, workdir: Path):
     """IAAformer + TrajGAN + directions + human embeddings (`cia_jax.adapt.host.Learned`)."""
     from cia_jax.adapt.host import Learned
     from cia_jax.adapt.reward import embed_batch
-    from cia_jax.align import peers
-    from cia_jax.align import train as align_train
     from cia_jax.priors.format import pad_batch
     from cia_jax.trajgan import directions as tdir
     from cia_jax.trajgan.data import trajectories_from_priors
@@ -58,14 +74,7 @@ def learn_stage(cfg, priors: list, workdir: Path):
     from cia_jax.trajgan.train import train as train_gan
 
     t0 = time.time()
-    acfg = align_train.get_config(quick=cfg.quick, task=cfg.task, seed=cfg.seed)
-    acfg = dataclasses.replace(acfg, epochs=max(1, cfg.align_steps // acfg.steps_per_epoch))
-    _say(
-        f"[learn] IAAformer: {acfg.epochs} epochs x {acfg.steps_per_epoch} steps on {len(priors)} videos"
-    )
-    check_stage_config(workdir / "iaa" / "config.json", acfg.to_dict(), "IAAformer")
-    state = align_train.train(acfg, workdir / "iaa", priors)
-    mcfg = peers.get_method(acfg.method).model_config(acfg.model)
+    iaa_params, mcfg = iaaformer_stage(cfg, priors, workdir)
     t1 = time.time()
     gcfg = (
         TrajGANConfig.quick(num_steps=cfg.gan_steps)
@@ -89,9 +98,9 @@ def learn_stage(cfg, priors: list, workdir: Path):
     curves.write_tensorboard(workdir)
     dirs = tdir.semantic_directions(tdir.fc_matrix(gan), cfg.directions)
     batch = pad_batch(priors)
-    z = embed_batch(state.params, batch, mcfg)
+    z = embed_batch(iaa_params, batch, mcfg)
     t2 = time.time()
-    learned = Learned(iaa_params=state.params, iaa_config=mcfg, gan_params=gan, directions=dirs, z_human=z,
+    learned = Learned(iaa_params=iaa_params, iaa_config=mcfg, gan_params=gan, directions=dirs, z_human=z,
                       mask_human=batch.mask)  # fmt: skip
     return learned, {"iaaformer_s": t1 - t0, "trajgan_s": t2 - t1}
 
@@ -267,4 +276,4 @@ def run(cfg, priors: list, workdir: Path, stages: set, args, t_start: float) -> 
     return 0
 
 
-__all__ = ["run", "priors_stage", "learn_stage", "adapt_stage", "write_results"]
+__all__ = ["run", "priors_stage", "iaaformer_stage", "learn_stage", "adapt_stage", "write_results"]

@@ -1,6 +1,7 @@
-"""How well a run's reward ranks its own executions: per-trial ROC AUC and top-candidate success.
+"""How well the reward ranks executions: a run's own logs, or a scripted check without one.
 
 python -m experiments.reward_auc LOG.jsonl [LOG.jsonl ...]
+python -m experiments.reward_auc --scripted [TASK ...] [--layouts N] [--quick] [--out DIR]
 
 For each `cia_jax.adapt.log.ExecutionLog` file (an `experiments.run` workdir's
 `executions.jsonl`, or a table run's `baselines/*_plan_executions.jsonl`): the ROC AUC of the
@@ -8,10 +9,24 @@ recorded reward against the recorded success within each trial (averaged over th
 have both outcomes; 0.5 is chance), how often the best-rewarded TS-CEM candidate of a trial
 succeeded, and the candidates' success rate. Executions refused by the safety checks (reward
 None) are left out. Prints a Markdown table.
+
+`--scripted` needs no adaptation run. Per task it trains (or reuses, in `OUT/TASK/iaa`) the
+IAAformer exactly as `experiments.run` does (`pipeline.iaaformer_stage` on the task's
+synthetic human demonstrations, nothing of the robot), draws `N` novel layouts from the trial
+stream (`pipeline.NOVEL_SEED_OFFSET`), and rolls out in MuJoCo C, per layout, a human replay
+(`priors.synthetic.video_on_layout` resampled to the plan's 64 rows) and the scripted
+executions of `sim.reference.scripted_executions` (reference, static, reach_hold, partial,
+offset). Labels are the simulator's success flags. Every execution is filmed by the head
+camera and by the scene's recording camera (`sim.camera`), and scored with the one-sided
+(paper) and the two-sided reward, 4 demonstrations drawn with one key per layout as a trial
+draws them. Reported per task and variant: the ROC AUC of the reward against success within
+each layout (mean over layouts with both outcomes) and pooled over all layouts. Writes
+`OUT/scripted_auc.json` and `OUT/scripted_auc.md`.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import sys
 from pathlib import Path
@@ -41,10 +56,134 @@ def reward_ranking(records: list[dict]) -> dict:
             "executions": len(records)}  # fmt: skip
 
 
+VARIANTS = (("head", False), ("head", True), ("recording", False), ("recording", True))
+
+
+def _name(camera: str, two_sided: bool) -> str:
+    return f"{camera}/{'two_sided' if two_sided else 'one_sided'}"
+
+
+def auc_within_and_pooled(groups: list[np.ndarray], rewards: list[np.ndarray]) -> dict:
+    """`{"within", "layouts", "pooled"}`: the mean ROC AUC over the groups (layouts) that have
+    both outcomes, their count, and the AUC of all executions pooled."""
+    aucs = [roc_auc_score(y, r) for y, r in zip(groups, rewards) if 0 < y.sum() < len(y)]
+    y_all, r_all = np.concatenate(groups), np.concatenate(rewards)
+    pooled = roc_auc_score(y_all, r_all) if 0 < y_all.sum() < len(y_all) else float("nan")
+    return {"within": float(np.mean(aucs)) if aucs else float("nan"), "layouts": len(aucs),
+            "pooled": float(pooled)}  # fmt: skip
+
+
+def scripted_check(task: str, n_layouts: int, out: Path, quick: bool = False, seed: int = 0) -> dict:
+    """The scripted check of one task (see the module docstring); returns its JSON row."""
+    import jax
+    import jax.numpy as jnp
+
+    from cia_jax.adapt.reward import alignment_fitness, embed_batch
+    from cia_jax.priors import synthetic
+    from cia_jax.priors.format import pad_batch
+    from cia_jax.priors.kinematics import unwrap_axis_angle
+    from cia_jax.sim import camera, reference, rollout, scenes
+    from cia_jax.tasks import robot_command
+    from cia_jax.trajgan.data import trajectories_from_priors
+    from experiments import pipeline
+    from experiments.configs import get_config
+
+    cfg = get_config(task, quick)
+    cfg = dataclasses.replace(cfg, seed=seed)
+    humans = synthetic.generate_videos(task, cfg.n_videos, cfg.seed)
+    (out / task).mkdir(parents=True, exist_ok=True)
+    params, mcfg = pipeline.iaaformer_stage(cfg, humans, out / task)
+    batch = pad_batch(humans)
+    z_h, m_h = embed_batch(params, batch, mcfg), batch.mask
+    novel = jax.random.PRNGKey(cfg.seed + pipeline.NOVEL_SEED_OFFSET)
+    lays, trajs, names = [], [], []
+    for i in range(n_layouts):
+        lay = scenes.sample_layout(task, jax.random.fold_in(novel, i))
+        ex = reference.scripted_executions(task, lay, cfg.traj_steps)
+        demo = synthetic.video_on_layout(task, lay, jax.random.fold_in(novel, 10_000 + i))
+        ex = {"replay": trajectories_from_priors([demo], cfg.traj_steps)[0], **ex}
+        for name, tr in ex.items():
+            lays.append(lay)
+            trajs.append(np.asarray(robot_command(task, tr), np.float32))
+            names.append(name)
+    lays = jax.tree_util.tree_map(lambda *x: jnp.stack(x), *lays)
+    trajs = np.stack(trajs)
+    head = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (len(names), *x.shape)), camera.head_camera())
+    res = {"recording": rollout.rollout_c_batch(task, lays, trajs, cfg.substeps),
+           "head": rollout.rollout_c_batch(task, lays, trajs, cfg.substeps, cams=head)}  # fmt: skip
+    success = np.asarray(res["recording"].success)
+    assert np.array_equal(success, np.asarray(res["head"].success))  # the camera moves nothing
+    per = len(names) // n_layouts
+    groups = [success[i * per : (i + 1) * per] for i in range(n_layouts)]
+    row = {"task": task, "layouts": n_layouts, "executions": len(names), "quick": quick,
+           "success_by_execution": {n: float(np.mean([s for s, k in zip(success, names) if k == n]))
+                                    for n in dict.fromkeys(names)}}  # fmt: skip
+    k_trial = jax.random.PRNGKey(cfg.seed + 7)
+    for cam, two in VARIANTS:
+        p = res[cam].priors
+        p = p.replace(wrist_rot=jax.vmap(unwrap_axis_angle)(p.wrist_rot))
+        rewards = []
+        for i in range(n_layouts):
+            sl = jax.tree_util.tree_map(lambda x, i=i: x[i * per : (i + 1) * per], p)
+            key = jax.random.fold_in(k_trial, i)  # one reward key per layout, as per trial
+            rewards.append(np.asarray(alignment_fitness(params, sl, z_h, m_h, key, mcfg, cfg.reward_demos, two)))
+        row[_name(cam, two)] = auc_within_and_pooled(groups, rewards)
+        row[_name(cam, two)]["mean_reward"] = {n: float(np.mean([r for r, k in zip(np.concatenate(rewards), names) if k == n]))
+                                              for n in dict.fromkeys(names)}  # fmt: skip
+    return row
+
+
+def scripted_markdown(rows: list[dict]) -> str:
+    """One line per task: within-layout AUC (pooled AUC) per camera / reward variant."""
+    head = " | ".join(_name(c, t) for c, t in VARIANTS)
+    lines = [f"| task | layouts (mixed) | success: replay, reference | {head} |",
+             "|---|---|---|" + "---|" * len(VARIANTS)]  # fmt: skip
+    for r in rows:
+        s = r["success_by_execution"]
+        cells = " | ".join(f"{r[_name(c, t)]['within']:.2f} ({r[_name(c, t)]['pooled']:.2f})" for c, t in VARIANTS)
+        lines.append(f"| {r['task']} | {r['layouts']} ({r[_name(*VARIANTS[0])]['layouts']}) "
+                     f"| {s['replay']:.2f}, {s['reference']:.2f} | {cells} |")  # fmt: skip
+    return "\n".join(lines) + "\n"
+
+
+def scripted_main(argv: list[str]) -> int:
+    import argparse
+
+    from cia_jax.tasks import TASKS
+
+    ap = argparse.ArgumentParser(prog="python -m experiments.reward_auc --scripted")
+    ap.add_argument("tasks", nargs="*", default=list(TASKS), help=f"tasks (default all: {', '.join(TASKS)})")
+    ap.add_argument("--layouts", type=int, default=8, help="novel layouts per task")
+    ap.add_argument("--quick", action="store_true", help="the quick IAAformer config of experiments.run --quick")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--out", type=Path, default=Path("runs/reward_auc"))
+    args = ap.parse_args(argv)
+    bad = [t for t in args.tasks if t not in TASKS]
+    if bad:
+        sys.stderr.write(f"error: unknown task '{bad[0]}'; valid tasks: {', '.join(TASKS)}\n")
+        return 2
+    if args.layouts < 1:
+        sys.stderr.write(f"error: --layouts must be >= 1, got {args.layouts}\n")
+        return 2
+    args.out.mkdir(parents=True, exist_ok=True)
+    rows = []
+    for task in args.tasks:
+        rows.append(scripted_check(task, args.layouts, args.out, args.quick, args.seed))
+        (args.out / "scripted_auc.json").write_text(json.dumps(rows, indent=1))
+        md = scripted_markdown(rows)
+        (args.out / "scripted_auc.md").write_text(md)
+        print(md.splitlines()[-1], flush=True)
+    print(scripted_markdown(rows), end="")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
-    paths = [Path(a) for a in (sys.argv[1:] if argv is None else argv)]
+    argv = sys.argv[1:] if argv is None else argv
+    if argv and argv[0] == "--scripted":
+        return scripted_main(argv[1:])
+    paths = [Path(a) for a in argv]
     if not paths:
-        sys.stderr.write("usage: python -m experiments.reward_auc LOG.jsonl [LOG.jsonl ...]\n")
+        sys.stderr.write("usage: python -m experiments.reward_auc LOG.jsonl [LOG.jsonl ...] | --scripted [TASK ...]\n")
         return 2
     print(
         "| log | within-trial AUC (trials) | best-rewarded candidate succeeds | candidate success | executions |"

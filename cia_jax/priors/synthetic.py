@@ -377,6 +377,16 @@ def generate_arrays(task: str, n: int, seed: int) -> list[dict]:
     return videos
 
 
+def video_on_layout(task: str, layout, key: jax.Array) -> Priors:
+    """One validated, unpadded demonstration of `task` performed in a given scene `layout`
+    (`cia_jax.sim.scenes.Layout`), with the demonstrator's timing, body, camera and noise
+    drawn from `key`: a human replay a robot can execute in that very scene."""
+    k_plan, k_render = jax.random.split(key)
+    out = jax.device_get(_render(plan_from_layout(task, layout, k_plan), k_render))
+    arrays = _finish(jax.tree_util.tree_map(lambda x: np.asarray(x)[None], out), 0)
+    return priors_from_arrays(arrays, f"synthetic:{task}:on-layout")
+
+
 def generate_videos(task: str, n: int, seed: int) -> list[Priors]:
     """`n` validated, unpadded `Priors` of `task` (with body pose and phase labels)."""
     return [

@@ -122,6 +122,51 @@ def reference_trajectory(task: str, layout: scenes.Layout, steps: int) -> jax.Ar
     return _assemble(steps, times, pos, rots, grip)
 
 
+# Fractions of the reference's time where the hand first holds (grasp closed, handle hooked,
+# fingertips on the board) and where the manipulation ends (the waypoint times above).
+PHASE_TIMES = {
+    "grasp": (0.45, 0.62),
+    "open_drawer": (0.42, 0.85),
+    "close_drawer": (0.42, 0.85),
+    "open_fridge": (0.42, 0.9),
+    "close_fridge": (0.42, 0.9),
+    "wipe": (0.25, 0.85),
+}
+# A shift of 5 cm in the direction that takes the hand off the object / handle / marks.
+OFFSETS = {
+    "grasp": (0.0, 0.05, 0.0),
+    "open_drawer": (-0.05, 0.0, 0.0),
+    "close_drawer": (-0.05, 0.0, 0.0),
+    "open_fridge": (0.0, -0.05, 0.0),
+    "close_fridge": (0.0, -0.05, 0.0),
+    "wipe": (0.05, 0.0, 0.0),
+}
+SCRIPTED = ("reference", "static", "reach_hold", "partial", "offset")
+
+
+def held_after(traj: jax.Array, frac: float) -> jax.Array:
+    """`traj [steps, 7]` up to the row at time fraction `frac`, that row held afterwards."""
+    i = int(round(frac * (traj.shape[0] - 1)))
+    return traj.at[i:].set(traj[i])
+
+
+def scripted_executions(task: str, layout: scenes.Layout, steps: int) -> dict[str, jax.Array]:
+    """`{name: [steps, 7]}` scripted executions of one layout, successful and failed:
+    `reference` (the scripted motion, succeeds), `static` (the hand stays at the start pose),
+    `reach_hold` (reaches the object / handle / board, holds there), `partial` (stops midway
+    through the manipulation), `offset` (the reference 5 cm off the object, `OFFSETS`). Which
+    succeed is for the simulator's success detector to say."""
+    ref = reference_trajectory(task, layout, steps)
+    on, end = PHASE_TIMES[task]
+    return {
+        "reference": ref,
+        "static": held_after(ref, 0.0),
+        "reach_hold": held_after(ref, on),
+        "partial": held_after(ref, 0.5 * (on + end)),
+        "offset": shifted(ref, OFFSETS[task]),
+    }
+
+
 def shifted(traj: jax.Array, offset) -> jax.Array:
     """`traj [steps, 7]` with its positions shifted by `offset [3]` metres (anchor frame)."""
     return traj.at[:, :3].add(jnp.asarray(offset, traj.dtype))

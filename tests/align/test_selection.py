@@ -5,6 +5,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 from cia_jax.align import selection
 
@@ -52,3 +53,19 @@ def test_select_videos_drops_outliers():
     refs = selection.reference_sets(jax.random.key(0), 8, 5)
     assert refs.shape == (8, 5)
     assert all(k not in refs[k] and len(set(refs[k])) == 5 for k in range(8))
+
+
+def test_two_sided_distance_against_numpy_with_masks():
+    rng = np.random.default_rng(1)
+    z_r, z_h = rng.normal(size=(9, 5)), rng.normal(size=(13, 5))
+    m_r, m_h = np.arange(9) < 7, np.arange(13) < 10  # padding at the ends
+    ref = 0.5 * (ref_distance(z_r[:7], z_h[:10]) + ref_distance(z_h[:10], z_r[:7]))
+    got = jax.jit(selection.two_sided_distance)(
+        jnp.asarray(z_r), jnp.asarray(z_h), jnp.asarray(m_r), jnp.asarray(m_h)
+    )
+    np.testing.assert_allclose(got, ref, rtol=1e-5)
+    # coverage: a robot video holding one human frame is near one-sidedly, far two-sidedly
+    hold = np.repeat(z_h[:1], 9, axis=0)
+    one = float(selection.alignment_distance(jnp.asarray(hold), jnp.asarray(z_h)))
+    two = float(selection.two_sided_distance(jnp.asarray(hold), jnp.asarray(z_h)))
+    assert one < 1e-6 and two == pytest.approx(0.5 * ref_distance(z_h, hold), rel=1e-5) and two > 0.1

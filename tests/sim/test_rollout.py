@@ -14,7 +14,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from cia_jax.sim import model, reference, rollout, scenes
+from cia_jax.sim import camera, model, reference, rollout, scenes
 from cia_jax.tasks import TASKS
 
 STEPS, SUBSTEPS = 20, 10  # 200 physics steps
@@ -45,6 +45,10 @@ TOL_OBJ = {"grasp": 2e-3}  # m
 TOL_OBJ_DEFAULT = 1e-4  # m
 TOL_PROGRESS = {"grasp": 2e-3, "open_fridge": 1e-3, "close_fridge": 1e-3, "wipe": 1e-6}
 TOL_PROGRESS_DEFAULT = 1e-4  # m of drawer travel
+# Image coordinates (normalised) through the recording camera, about 2 m away with a focal
+# length near 1: a tcp / object deviation of 1 mm moves them by about 5e-4.
+TOL_IMAGE = {"grasp": 3e-3}
+TOL_IMAGE_DEFAULT = 1e-3
 MAX_CONTACT_ROWS_DIFFERENT = 1  # the contact flag may flip one row earlier / later (measured 0)
 # A shift of 5 cm in the direction that takes the hand off the object / handle / marks.
 SHIFTS = {
@@ -84,6 +88,11 @@ def _check_mjx_vs_c(task):
         "obj": np.abs(np.asarray(r.object_pos) - np.asarray(rc.object_pos)).max(),
         "progress": np.abs(np.asarray(r.progress) - np.asarray(rc.progress)).max(),
         "contact_rows": np.abs(np.asarray(r.priors.contact) - np.asarray(rc.priors.contact)).sum(),
+        # the recording camera's image of the tcp and the object box (normalised units)
+        "image": max(
+            np.abs(np.asarray(r.priors.keypoints_2d) - np.asarray(rc.priors.keypoints_2d)).max(),
+            np.abs(np.asarray(r.priors.object_box) - np.asarray(rc.priors.object_box)).max(),
+        ),
     }
     print(
         f"\nMJX vs C {task}: max |tcp| {dev['tcp']:.2e} m, |q| {dev['q']:.2e} rad, "
@@ -97,6 +106,7 @@ def _check_mjx_vs_c(task):
     assert dev["obj"] < TOL_OBJ.get(task, TOL_OBJ_DEFAULT), dev
     assert dev["progress"] < TOL_PROGRESS.get(task, TOL_PROGRESS_DEFAULT), dev
     assert dev["contact_rows"] <= MAX_CONTACT_ROWS_DIFFERENT, dev
+    assert dev["image"] < TOL_IMAGE.get(task, TOL_IMAGE_DEFAULT), dev
     return fn, r, lay, traj
 
 
@@ -193,6 +203,16 @@ def test_batched_mujoco_c_simulator_stacks_rollout_c():
         np.asarray(res.priors.wrist_pos[1]), np.asarray(one.priors.wrist_pos)
     )
     np.testing.assert_array_equal(np.asarray(res.progress[1]), np.asarray(one.progress))
+    # the observer films through each scene's recording camera, or through the camera given
+    cam = camera.recording_camera(lay)
+    kp = camera.project(res.priors.wrist_pos[0], cam)
+    np.testing.assert_allclose(np.asarray(res.priors.keypoints_2d[0, :, 0]), np.asarray(kp), atol=1e-6)
+    heads = jax.tree_util.tree_map(lambda x: jnp.stack([x, x]), camera.head_camera())
+    on_head = sim(lays, trajs, None, heads)
+    np.testing.assert_array_equal(np.asarray(on_head.priors.wrist_pos), np.asarray(res.priors.wrist_pos))
+    kp_head = camera.project(on_head.priors.wrist_pos[0])
+    np.testing.assert_allclose(np.asarray(on_head.priors.keypoints_2d[0, :, 0]), np.asarray(kp_head), atol=1e-6)
+    assert np.abs(np.asarray(on_head.priors.object_box) - np.asarray(res.priors.object_box)).max() > 0.05
     with pytest.raises(ValueError, match=r"trajs must be \[B, 100, 7\]"):
         sim(lays, trajs[:, :50])
     assert rollout.default_rollouts() == ("mjx" if jax.default_backend() == "gpu" else "c")
@@ -200,3 +220,15 @@ def test_batched_mujoco_c_simulator_stacks_rollout_c():
     assert auto.__qualname__.startswith("make_batched_rollout_c") or jax.default_backend() == "gpu"
     with pytest.raises(ValueError, match="rollouts must be"):
         rollout.make_batched_simulator(task, REF_STEPS, SUBSTEPS, "warp")
+
+
+def test_scripted_executions_hold_and_shift_the_reference():
+    lay, ref = _layout_and_traj("open_drawer", 0, 64)
+    ex = reference.scripted_executions("open_drawer", lay, 64)
+    assert set(ex) == set(reference.SCRIPTED) and all(v.shape == (64, 7) for v in ex.values())
+    np.testing.assert_array_equal(ex["reference"], ref)
+    assert np.ptp(np.asarray(ex["static"]), axis=0).max() == 0.0
+    on = round(reference.PHASE_TIMES["open_drawer"][0] * 63)
+    np.testing.assert_array_equal(ex["reach_hold"][:on], ref[:on])
+    assert np.ptp(np.asarray(ex["reach_hold"][on:]), axis=0).max() == 0.0
+    np.testing.assert_allclose(ex["offset"][:, :3] - ref[:, :3], np.broadcast_to(SHIFTS["open_drawer"], (64, 3)), atol=1e-6)

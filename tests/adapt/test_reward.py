@@ -1,0 +1,46 @@
+"""The adapt stage's alignment reward, both directions, against a numpy reference."""
+
+from __future__ import annotations
+
+import jax
+import numpy as np
+import pytest
+
+from cia_jax.adapt.host import AdaptConfig
+from cia_jax.adapt.reward import alignment_fitness, embed_batch
+from cia_jax.align.model import IAAConfig, init_params
+from tests.baselines.test_rewards import _videos
+
+
+def _np_dist(a, b):
+    """Per-frame mean of squared distances of unit vectors to their cosine nearest neighbours."""
+    a = a / np.linalg.norm(a, axis=1, keepdims=True)
+    b = b / np.linalg.norm(b, axis=1, keepdims=True)
+    nn = np.argmax(a @ b.T, axis=1)
+    return float(np.mean(np.sum((a - b[nn]) ** 2, axis=1)))
+
+
+def test_two_sided_fitness_matches_numpy_and_one_sided_is_the_paper():
+    cfg = IAAConfig(window=5, dim=16, heads=2, temporal_layers=1, out_dim=8)
+    params = init_params(cfg, jax.random.PRNGKey(0))
+    human, robot = _videos(3, 14, jax.random.PRNGKey(1), 12), _videos(2, 10, jax.random.PRNGKey(2), 9)
+    z_h = embed_batch(params, human, cfg)
+    key = jax.random.PRNGKey(3)
+    two = np.asarray(alignment_fitness(params, robot, z_h, human.mask, key, cfg, 2))  # the default
+    one = np.asarray(alignment_fitness(params, robot, z_h, human.mask, key, cfg, 2, two_sided=False))
+    idx = np.asarray(jax.random.choice(key, 3, (2,), replace=False))
+    z_r = np.asarray(embed_batch(params, robot, cfg), np.float64)
+    zh = np.asarray(z_h, np.float64)
+    for b in range(2):
+        r = z_r[b, :9]
+        ref_one = -np.mean([_np_dist(r, zh[h, :12]) for h in idx])
+        ref_two = -np.mean([0.5 * (_np_dist(r, zh[h, :12]) + _np_dist(zh[h, :12], r)) for h in idx])
+        assert one[b] == pytest.approx(ref_one, rel=1e-4, abs=1e-6)
+        assert two[b] == pytest.approx(ref_two, rel=1e-4, abs=1e-6)
+    assert np.all(np.isfinite(two)) and np.all((two >= -4) & (two <= 0))
+
+
+def test_adapt_config_reward_choice():
+    assert AdaptConfig().reward == "two_sided"
+    with pytest.raises(ValueError, match="one_sided"):
+        AdaptConfig(reward="symmetric")
