@@ -46,7 +46,9 @@ TOL_OBJ_DEFAULT = 1e-4  # m
 TOL_PROGRESS = {"grasp": 2e-3, "open_fridge": 1e-3, "close_fridge": 1e-3, "wipe": 1e-6}
 TOL_PROGRESS_DEFAULT = 1e-4  # m of drawer travel
 # Image coordinates (normalised) through the recording camera, about 2 m away with a focal
-# length near 1: a tcp / object deviation of 1 mm moves them by about 5e-4.
+# length near 1: a tcp / object deviation of 1 mm moves them by about 5e-4. open_drawer passes
+# at 1e-3 (default suite); the grasp bound follows its larger object drift (the five slow
+# scenes were not rerun when the recording camera came in).
 TOL_IMAGE = {"grasp": 3e-3}
 TOL_IMAGE_DEFAULT = 1e-3
 MAX_CONTACT_ROWS_DIFFERENT = 1  # the contact flag may flip one row earlier / later (measured 0)
@@ -97,7 +99,7 @@ def _check_mjx_vs_c(task):
     print(
         f"\nMJX vs C {task}: max |tcp| {dev['tcp']:.2e} m, |q| {dev['q']:.2e} rad, "
         f"|object| {dev['obj']:.2e} m, |progress| {dev['progress']:.2e}, contact flag differs "
-        f"in {dev['contact_rows']:.0f}/{STEPS} rows; MJX {t_mjx:.1f} s (incl. compile), "
+        f"in {dev['contact_rows']:.0f}/{STEPS} rows, |image| {dev['image']:.2e}; MJX {t_mjx:.1f} s (incl. compile), "
         f"C {t_c:.1f} s"
     )
     np.testing.assert_allclose(r.q_cmd, rc.q_cmd, atol=1e-5)  # the same controls
