@@ -41,6 +41,7 @@ import jax
 import jax.numpy as jnp
 
 from cia_jax.priors.format import Priors
+from cia_jax.priors.kinematics import axis_angle_to_matrix
 
 
 @dataclasses.dataclass(frozen=True)
@@ -62,6 +63,10 @@ class IAAConfig:
         the object box (OEnc "captures changes in objects over time"; a 15-frame window
         cannot see the initial state, so the start and the end of a task, where the hand is
         at rest both times, would otherwise look alike).
+      rotation: how the wrist / tcp rotation is fed: `"axis_angle"` (the priors' rotation
+        vector) or `"6d"`, the first two columns of the rotation matrix (Zhou et al. 2019),
+        continuous everywhere; the axis-angle sign is arbitrary at pi, where a fingers-down hand
+        is. The same for human and robot videos (this function embeds both).
     """
 
     window: int = 9
@@ -75,6 +80,7 @@ class IAAConfig:
     use_object_feat: bool = False
     object_feat_dim: int = 0
     since_start: bool = True
+    rotation: str = "axis_angle"
 
     def __post_init__(self):
         if self.window % 2 != 1:
@@ -84,7 +90,8 @@ class IAAConfig:
 
     @property
     def action_dim(self) -> int:
-        return (11 if self.inputs == "pose" else 12) + (3 if self.since_start else 0)
+        rot = 3 if self.rotation == "6d" else 0  # 6 numbers instead of 3
+        return (11 if self.inputs == "pose" else 12) + (3 if self.since_start else 0) + rot
 
     @property
     def object_dim(self) -> int:
@@ -101,7 +108,7 @@ def frame_features(priors: Priors, config: IAAConfig) -> tuple[jax.Array, jax.Ar
 
     Returns:
       `(action [T, A], obj [T, O])`: action = wrist position (x4), wrist velocity (x40,
-      zero at the first frame), axis-angle rotation, wrist 2D keypoint (centred), and contact
+      zero at the first frame), rotation (`config.rotation`), wrist 2D keypoint (centred), and contact
       (unless `inputs == "pose"`), with `since_start` the wrist displacement since the first
       frame (x4); obj = box (centred), with `since_start` the box change since the first
       frame (x5), and optional appearance features.
@@ -109,7 +116,10 @@ def frame_features(priors: Priors, config: IAAConfig) -> tuple[jax.Array, jax.Ar
     pos = priors.wrist_pos
     vel = jnp.concatenate([jnp.zeros_like(pos[:1]), pos[1:] - pos[:-1]], axis=0)
     vel = vel * priors.mask[:, None]  # padding repeats the last frame: zero velocity
-    parts = [POS_SCALE * pos, VEL_SCALE * vel, priors.wrist_rot, priors.keypoints_2d[:, 0] - 0.5]
+    rot = priors.wrist_rot
+    if config.rotation == "6d":
+        rot = axis_angle_to_matrix(rot)[..., :, :2].reshape(rot.shape[0], 6)
+    parts = [POS_SCALE * pos, VEL_SCALE * vel, rot, priors.keypoints_2d[:, 0] - 0.5]
     if config.inputs != "pose":
         parts.append(priors.contact[:, None])
     if config.since_start:

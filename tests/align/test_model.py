@@ -68,3 +68,29 @@ def test_vmap_and_no_recompile(videos, params):
     model.embed(params, videos[0], CFG)
     model.embed(params, videos[0].replace(wrist_pos=videos[0].wrist_pos + 1.0), CFG)
     assert model.embed._cache_size() <= before + 1
+
+
+def test_6d_rotation_input_is_continuous_at_pi():
+    """The same rotation as `+pi n` and `-pi n` (the sign axis-angle leaves arbitrary) gives one
+    6-D input, the first two columns of the rotation matrix; the model embeds it."""
+    from cia_jax.priors.format import Priors
+    from scipy.spatial.transform import Rotation
+
+    t = 6
+    n = np.array([1.0, -1.0, 0.0]) / np.sqrt(2.0)
+    aa = np.stack([np.pi * n * (1 if i % 2 else -1) for i in range(t)]).astype(np.float32)
+    p = Priors(
+        wrist_pos=jnp.zeros((t, 3)), wrist_rot=jnp.asarray(aa), keypoints_2d=jnp.full((t, 1, 2), 0.5),
+        contact=jnp.zeros(t), object_box=jnp.full((t, 4), 0.5), mask=jnp.ones(t, bool),
+    )  # fmt: skip
+    cfg = model.IAAConfig(window=3, dim=16, heads=2, temporal_layers=1, out_dim=8, rotation="6d")
+    action, _ = model.frame_features(p, cfg)
+    assert action.shape == (t, cfg.action_dim)
+    six = np.asarray(action[:, 6:12])
+    ref = Rotation.from_rotvec(aa.astype(np.float64)).as_matrix()[:, :, :2].reshape(t, 6)
+    np.testing.assert_allclose(six, ref, atol=1e-5)
+    assert np.ptp(six, axis=0).max() < 1e-5  # one rotation, one input
+    axis_angle, _ = model.frame_features(p, dataclasses.replace(cfg, rotation="axis_angle"))
+    assert np.ptp(np.asarray(axis_angle[:, 6:9]), axis=0).max() > 4.0  # the sign flips: 2 pi / sqrt 2
+    z = model.embed(model.init_params(cfg, jax.random.PRNGKey(0)), p, cfg)
+    assert z.shape == (t, 8) and np.all(np.isfinite(np.asarray(z)))
