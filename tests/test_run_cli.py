@@ -45,6 +45,14 @@ def test_bad_priors_file_exits_2_with_one_line_before_any_work(tmp_path):
     assert not workdir.exists()  # nothing was started
 
 
+def test_bad_camera_calibration_exits_2_with_one_line(tmp_path):
+    bad = tmp_path / "cam.json"
+    bad.write_text('{"eye": [1, 0], "world_to_cam": [[1, 0, 0], [0, 1, 0], [0, 0, 1]]}')
+    r = _run("grasp", "--camera", str(bad), "--workdir", str(tmp_path / "w"))
+    assert r.returncode == 2 and r.stderr.startswith("error: --camera") and len(r.stderr.splitlines()) == 1
+    assert not (tmp_path / "w").exists()
+
+
 def test_help():
     r = _run("--help")
     assert (

@@ -22,3 +22,24 @@ def test_reward_ranking_counts_by_hand(tmp_path, capsys):
     assert m["candidate_success"] == 3 / 6 and m["executions"] == 8
     assert main([str(tmp_path / "missing.jsonl")]) == 2
     assert "missing.jsonl" in capsys.readouterr().err
+
+
+def test_scripted_auc_by_hand_and_cli_edges(capsys):
+    import numpy as np
+
+    from experiments.reward_auc import VARIANTS, _name, auc_within_and_pooled, scripted_markdown
+
+    y = [np.array([1, 0, 0]), np.array([1, 1, 0]), np.array([0, 0, 0])]  # layout 3: one outcome
+    r = [np.array([0.9, 0.5, 0.1]), np.array([0.2, 0.6, 0.4]), np.array([0.3, 0.2, 0.1])]
+    m = auc_within_and_pooled(y, r)
+    # layout 1: 2/2 pairs; layout 2: (0.2 > 0.4) no, (0.6 > 0.4) yes -> 0.5
+    assert m["within"] == 0.75 and m["layouts"] == 2
+    # pooled: successes 0.9, 0.2, 0.6 against failures 0.5, 0.1, 0.4, 0.3, 0.2, 0.1
+    wins = sum((s > f) + 0.5 * (s == f) for s in (0.9, 0.2, 0.6) for f in (0.5, 0.1, 0.4, 0.3, 0.2, 0.1))
+    assert m["pooled"] == wins / 18
+    row = {"task": "grasp", "layouts": 3, "success_by_execution": {"replay": 1.0, "reference": 0.5}}
+    row.update({_name(c, t): m for c, t in VARIANTS})
+    md = scripted_markdown([row])
+    assert md.splitlines()[-1].startswith("| grasp | 3 (2) | 1.00, 0.50 | 0.75 (")
+    assert main(["--scripted", "juggle"]) == 2
+    assert "unknown task 'juggle'; valid tasks: grasp" in capsys.readouterr().err
