@@ -66,14 +66,18 @@ def _name(camera: str, two_sided: bool) -> str:
 def auc_within_and_pooled(groups: list[np.ndarray], rewards: list[np.ndarray]) -> dict:
     """`{"within", "layouts", "pooled"}`: the mean ROC AUC over the groups (layouts) that have
     both outcomes, their count, and the AUC of all executions pooled."""
-    aucs = [roc_auc_score(y, r) for y, r in zip(groups, rewards) if 0 < y.sum() < len(y)]
+    aucs = [
+        roc_auc_score(y, r) for y, r in zip(groups, rewards, strict=True) if 0 < y.sum() < len(y)
+    ]
     y_all, r_all = np.concatenate(groups), np.concatenate(rewards)
     pooled = roc_auc_score(y_all, r_all) if 0 < y_all.sum() < len(y_all) else float("nan")
     return {"within": float(np.mean(aucs)) if aucs else float("nan"), "layouts": len(aucs),
             "pooled": float(pooled)}  # fmt: skip
 
 
-def scripted_check(task: str, n_layouts: int, out: Path, quick: bool = False, seed: int = 0) -> dict:
+def scripted_check(
+    task: str, n_layouts: int, out: Path, quick: bool = False, seed: int = 0
+) -> dict:
     """The scripted check of one task (see the module docstring); returns its JSON row."""
     import jax
     import jax.numpy as jnp
@@ -108,7 +112,9 @@ def scripted_check(task: str, n_layouts: int, out: Path, quick: bool = False, se
             names.append(name)
     lays = jax.tree_util.tree_map(lambda *x: jnp.stack(x), *lays)
     trajs = np.stack(trajs)
-    head = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (len(names), *x.shape)), camera.head_camera())
+    head = jax.tree_util.tree_map(
+        lambda x: jnp.broadcast_to(x, (len(names), *x.shape)), camera.head_camera()
+    )
     res = {"recording": rollout.rollout_c_batch(task, lays, trajs, cfg.substeps),
            "head": rollout.rollout_c_batch(task, lays, trajs, cfg.substeps, cams=head)}  # fmt: skip
     success = np.asarray(res["recording"].success)
@@ -116,7 +122,7 @@ def scripted_check(task: str, n_layouts: int, out: Path, quick: bool = False, se
     per = len(names) // n_layouts
     groups = [success[i * per : (i + 1) * per] for i in range(n_layouts)]
     row = {"task": task, "layouts": n_layouts, "executions": len(names), "quick": quick,
-           "success_by_execution": {n: float(np.mean([s for s, k in zip(success, names) if k == n]))
+           "success_by_execution": {n: float(np.mean([s for s, k in zip(success, names, strict=True) if k == n]))
                                     for n in dict.fromkeys(names)}}  # fmt: skip
     k_trial = jax.random.PRNGKey(cfg.seed + 7)
     for cam, two in VARIANTS:
@@ -126,9 +132,13 @@ def scripted_check(task: str, n_layouts: int, out: Path, quick: bool = False, se
         for i in range(n_layouts):
             sl = jax.tree_util.tree_map(lambda x, i=i: x[i * per : (i + 1) * per], p)
             key = jax.random.fold_in(k_trial, i)  # one reward key per layout, as per trial
-            rewards.append(np.asarray(alignment_fitness(params, sl, z_h, m_h, key, mcfg, cfg.reward_demos, two)))
+            rewards.append(
+                np.asarray(
+                    alignment_fitness(params, sl, z_h, m_h, key, mcfg, cfg.reward_demos, two)
+                )
+            )
         row[_name(cam, two)] = auc_within_and_pooled(groups, rewards)
-        row[_name(cam, two)]["mean_reward"] = {n: float(np.mean([r for r, k in zip(np.concatenate(rewards), names) if k == n]))
+        row[_name(cam, two)]["mean_reward"] = {n: float(np.mean([r for r, k in zip(np.concatenate(rewards), names, strict=True) if k == n]))
                                               for n in dict.fromkeys(names)}  # fmt: skip
     return row
 
@@ -140,7 +150,9 @@ def scripted_markdown(rows: list[dict]) -> str:
              "|---|---|---|" + "---|" * len(VARIANTS)]  # fmt: skip
     for r in rows:
         s = r["success_by_execution"]
-        cells = " | ".join(f"{r[_name(c, t)]['within']:.2f} ({r[_name(c, t)]['pooled']:.2f})" for c, t in VARIANTS)
+        cells = " | ".join(
+            f"{r[_name(c, t)]['within']:.2f} ({r[_name(c, t)]['pooled']:.2f})" for c, t in VARIANTS
+        )
         lines.append(f"| {r['task']} | {r['layouts']} ({r[_name(*VARIANTS[0])]['layouts']}) "
                      f"| {s['replay']:.2f}, {s['reference']:.2f} | {cells} |")  # fmt: skip
     return "\n".join(lines) + "\n"
@@ -152,9 +164,13 @@ def scripted_main(argv: list[str]) -> int:
     from cia_jax.tasks import TASKS
 
     ap = argparse.ArgumentParser(prog="python -m experiments.reward_auc --scripted")
-    ap.add_argument("tasks", nargs="*", default=list(TASKS), help=f"tasks (default all: {', '.join(TASKS)})")
+    ap.add_argument(
+        "tasks", nargs="*", default=list(TASKS), help=f"tasks (default all: {', '.join(TASKS)})"
+    )
     ap.add_argument("--layouts", type=int, default=8, help="novel layouts per task")
-    ap.add_argument("--quick", action="store_true", help="the quick IAAformer config of experiments.run --quick")
+    ap.add_argument(
+        "--quick", action="store_true", help="the quick IAAformer config of experiments.run --quick"
+    )
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", type=Path, default=Path("runs/reward_auc"))
     args = ap.parse_args(argv)
@@ -183,7 +199,9 @@ def main(argv: list[str] | None = None) -> int:
         return scripted_main(argv[1:])
     paths = [Path(a) for a in argv]
     if not paths:
-        sys.stderr.write("usage: python -m experiments.reward_auc LOG.jsonl [LOG.jsonl ...] | --scripted [TASK ...]\n")
+        sys.stderr.write(
+            "usage: python -m experiments.reward_auc LOG.jsonl [LOG.jsonl ...] | --scripted [TASK ...]\n"
+        )
         return 2
     print(
         "| log | within-trial AUC (trials) | best-rewarded candidate succeeds | candidate success | executions |"

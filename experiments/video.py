@@ -67,7 +67,9 @@ def trial_layout(task: str, seed: int, trial: int):
 
 
 @functools.partial(jax.jit, static_argnames=("config", "n_demos", "two_sided"))
-def nearest_frames(params, robot, z_human, mask_human, key, config, n_demos: int, two_sided: bool = True):
+def nearest_frames(
+    params, robot, z_human, mask_human, key, config, n_demos: int, two_sided: bool = True
+):
     """The reward's demonstrations and the nearest-neighbour alignment to each (pure, jitted).
 
     Args:
@@ -122,8 +124,9 @@ def align(learned, robot, key: jax.Array, n_demos: int, two_sided: bool = True) 
     batch = batch.replace(wrist_rot=jax.vmap(unwrap_axis_angle)(batch.wrist_rot))
     lr = learned
     idx, nn, dist, fit = jax.device_get(
-        nearest_frames(lr.iaa_params, batch, lr.z_human, lr.mask_human, key, lr.iaa_config, n_demos,
-                       two_sided)  # fmt: skip
+        nearest_frames(
+            lr.iaa_params, batch, lr.z_human, lr.mask_human, key, lr.iaa_config, n_demos, two_sided
+        )  # fmt: skip
     )
     b = int(np.argmin(dist))
     return {"demo": int(idx[b]), "nn": np.asarray(nn[b]), "distance": float(dist[b]),
@@ -332,7 +335,13 @@ def write_videos(cfg, workdir: Path, learned, humans: list, hardware: str = "sim
             )  # fmt: skip
             spent["replay_render"] += time.time() - tic
             tic = time.time()
-            al = align(learned, logged, key, cfg.reward_demos, getattr(cfg, "reward", "two_sided") == "two_sided")
+            al = align(
+                learned,
+                logged,
+                key,
+                cfg.reward_demos,
+                getattr(cfg, "reward", "two_sided") == "two_sided",
+            )
             spent["align"] += time.time() - tic
             tic = time.time()
             human = humans[al["demo"]]

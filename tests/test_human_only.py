@@ -40,7 +40,9 @@ def test_iaaformer_training_data_holds_no_robot_priors(tmp_path, monkeypatch):
                       (rollout, "rollout"), (sim_robot.SimRobot, "execute")):  # fmt: skip
         monkeypatch.setattr(mod, name, robot_side)
     with pytest.raises(_Stop):
-        run.main(["grasp", "--data", str(data), "--workdir", str(tmp_path / "w"), "--stages", "learn"])
+        run.main(
+            ["grasp", "--data", str(data), "--workdir", str(tmp_path / "w"), "--stages", "learn"]
+        )
     got = seen["priors"]
     assert len(got) == len(files)
     for p in got:  # human videos: all 22 keypoints and a body pose; a robot's have K = 1, none

@@ -49,7 +49,11 @@ def test_bad_camera_calibration_exits_2_with_one_line(tmp_path):
     bad = tmp_path / "cam.json"
     bad.write_text('{"eye": [1, 0], "world_to_cam": [[1, 0, 0], [0, 1, 0], [0, 0, 1]]}')
     r = _run("grasp", "--camera", str(bad), "--workdir", str(tmp_path / "w"))
-    assert r.returncode == 2 and r.stderr.startswith("error: --camera") and len(r.stderr.splitlines()) == 1
+    assert (
+        r.returncode == 2
+        and r.stderr.startswith("error: --camera")
+        and len(r.stderr.splitlines()) == 1
+    )
     assert not (tmp_path / "w").exists()
 
 

@@ -154,7 +154,13 @@ class TrialRunner:
         if self.fitness_fn is not None:
             return np.asarray(self.fitness_fn(robot, key), np.float32)
         f = alignment_fitness(
-            lr.iaa_params, robot, lr.z_human, lr.mask_human, key, lr.iaa_config, self.cfg.n_demos,
+            lr.iaa_params,
+            robot,
+            lr.z_human,
+            lr.mask_human,
+            key,
+            lr.iaa_config,
+            self.cfg.n_demos,
             two_sided=self.cfg.reward == "two_sided",
         )
         return np.asarray(f)

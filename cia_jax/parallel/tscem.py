@@ -229,7 +229,13 @@ def make_mjx_evaluate(
         )
         robot = res.priors.replace(wrist_rot=jax.vmap(unwrap_axis_angle)(res.priors.wrist_rot))
         return alignment_fitness(
-            aux.iaa_params, robot, aux.z_human, aux.mask_human, key, iaa_config, n_demos,
+            aux.iaa_params,
+            robot,
+            aux.z_human,
+            aux.mask_human,
+            key,
+            iaa_config,
+            n_demos,
             two_sided=two_sided,
         )
 

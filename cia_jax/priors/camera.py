@@ -66,7 +66,9 @@ def sample_camera(keys: jax.Array, target: jax.Array) -> PinholeCamera:
     u = lambda k, lo_hi: jax.random.uniform(k, (), minval=lo_hi[0], maxval=lo_hi[1])
     az, el, dist = u(keys[0], r["azimuth"]), u(keys[1], r["elevation"]), u(keys[2], r["distance"])
     look = look_point(target)
-    eye = look + dist * jnp.array([jnp.cos(el) * jnp.cos(az), jnp.cos(el) * jnp.sin(az), jnp.sin(el)])
+    eye = look + dist * jnp.array(
+        [jnp.cos(el) * jnp.cos(az), jnp.cos(el) * jnp.sin(az), jnp.sin(el)]
+    )
     focal = jnp.full(2, 1.0) * u(keys[3], r["focal"])
     center = 0.5 + jax.random.normal(keys[4], (2,)) * r["center_std"]
     return PinholeCamera(eye, kin.look_at(eye, look, jnp.array([0.0, 0.0, 1.0])), focal, center)

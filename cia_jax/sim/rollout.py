@@ -256,9 +256,13 @@ def make_rollout(task: str, steps: int, substeps: int, domain_rand: bool = False
     m = scenes.mjx_model(task)
     if domain_rand:
         return jax.jit(
-            lambda lay, tr, key, q0=None, cam=None: rollout(task, m, lay, tr, substeps, key, q0, cam)
+            lambda lay, tr, key, q0=None, cam=None: rollout(
+                task, m, lay, tr, substeps, key, q0, cam
+            )
         )
-    return jax.jit(lambda lay, tr, q0=None, cam=None: rollout(task, m, lay, tr, substeps, q0=q0, cam=cam))
+    return jax.jit(
+        lambda lay, tr, q0=None, cam=None: rollout(task, m, lay, tr, substeps, q0=q0, cam=cam)
+    )
 
 
 @functools.cache
@@ -267,7 +271,9 @@ def make_batched_rollout(task: str, steps: int, substeps: int, domain_rand: bool
     optional start joints `[B, 6]` and cameras `[B]` (the last arguments)."""
     m = scenes.mjx_model(scenes.check_task(task))
     if domain_rand:
-        f = lambda lay, tr, key, q0=None, cam=None: rollout(task, m, lay, tr, substeps, key, q0, cam)
+        f = lambda lay, tr, key, q0=None, cam=None: rollout(
+            task, m, lay, tr, substeps, key, q0, cam
+        )
         return jax.jit(jax.vmap(f))
     f = lambda lay, tr, q0=None, cam=None: rollout(task, m, lay, tr, substeps, q0=q0, cam=cam)
     return jax.jit(jax.vmap(f))

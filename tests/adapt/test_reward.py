@@ -23,11 +23,16 @@ def _np_dist(a, b):
 def test_two_sided_fitness_matches_numpy_and_one_sided_is_the_paper():
     cfg = IAAConfig(window=5, dim=16, heads=2, temporal_layers=1, out_dim=8)
     params = init_params(cfg, jax.random.PRNGKey(0))
-    human, robot = _videos(3, 14, jax.random.PRNGKey(1), 12), _videos(2, 10, jax.random.PRNGKey(2), 9)
+    human, robot = (
+        _videos(3, 14, jax.random.PRNGKey(1), 12),
+        _videos(2, 10, jax.random.PRNGKey(2), 9),
+    )
     z_h = embed_batch(params, human, cfg)
     key = jax.random.PRNGKey(3)
     two = np.asarray(alignment_fitness(params, robot, z_h, human.mask, key, cfg, 2))  # the default
-    one = np.asarray(alignment_fitness(params, robot, z_h, human.mask, key, cfg, 2, two_sided=False))
+    one = np.asarray(
+        alignment_fitness(params, robot, z_h, human.mask, key, cfg, 2, two_sided=False)
+    )
     idx = np.asarray(jax.random.choice(key, 3, (2,), replace=False))
     z_r = np.asarray(embed_batch(params, robot, cfg), np.float64)
     zh = np.asarray(z_h, np.float64)

@@ -73,8 +73,9 @@ def test_vmap_and_no_recompile(videos, params):
 def test_6d_rotation_input_is_continuous_at_pi():
     """The same rotation as `+pi n` and `-pi n` (the sign axis-angle leaves arbitrary) gives one
     6-D input, the first two columns of the rotation matrix; the model embeds it."""
-    from cia_jax.priors.format import Priors
     from scipy.spatial.transform import Rotation
+
+    from cia_jax.priors.format import Priors
 
     t = 6
     n = np.array([1.0, -1.0, 0.0]) / np.sqrt(2.0)
@@ -91,6 +92,8 @@ def test_6d_rotation_input_is_continuous_at_pi():
     np.testing.assert_allclose(six, ref, atol=1e-5)
     assert np.ptp(six, axis=0).max() < 1e-5  # one rotation, one input
     axis_angle, _ = model.frame_features(p, dataclasses.replace(cfg, rotation="axis_angle"))
-    assert np.ptp(np.asarray(axis_angle[:, 6:9]), axis=0).max() > 4.0  # the sign flips: 2 pi / sqrt 2
+    assert (
+        np.ptp(np.asarray(axis_angle[:, 6:9]), axis=0).max() > 4.0
+    )  # the sign flips: 2 pi / sqrt 2
     z = model.embed(model.init_params(cfg, jax.random.PRNGKey(0)), p, cfg)
     assert z.shape == (t, 8) and np.all(np.isfinite(np.asarray(z)))

@@ -68,4 +68,6 @@ def test_two_sided_distance_against_numpy_with_masks():
     hold = np.repeat(z_h[:1], 9, axis=0)
     one = float(selection.alignment_distance(jnp.asarray(hold), jnp.asarray(z_h)))
     two = float(selection.two_sided_distance(jnp.asarray(hold), jnp.asarray(z_h)))
-    assert one < 1e-6 and two == pytest.approx(0.5 * ref_distance(z_h, hold), rel=1e-5) and two > 0.1
+    assert (
+        one < 1e-6 and two == pytest.approx(0.5 * ref_distance(z_h, hold), rel=1e-5) and two > 0.1
+    )

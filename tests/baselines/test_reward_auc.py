@@ -35,7 +35,9 @@ def test_scripted_auc_by_hand_and_cli_edges(capsys):
     # layout 1: 2/2 pairs; layout 2: (0.2 > 0.4) no, (0.6 > 0.4) yes -> 0.5
     assert m["within"] == 0.75 and m["layouts"] == 2
     # pooled: successes 0.9, 0.2, 0.6 against failures 0.5, 0.1, 0.4, 0.3, 0.2, 0.1
-    wins = sum((s > f) + 0.5 * (s == f) for s in (0.9, 0.2, 0.6) for f in (0.5, 0.1, 0.4, 0.3, 0.2, 0.1))
+    wins = sum(
+        (s > f) + 0.5 * (s == f) for s in (0.9, 0.2, 0.6) for f in (0.5, 0.1, 0.4, 0.3, 0.2, 0.1)
+    )
     assert m["pooled"] == wins / 18
     row = {"task": "grasp", "layouts": 3, "success_by_execution": {"replay": 1.0, "reference": 0.5}}
     row.update({_name(c, t): m for c, t in VARIANTS})

@@ -28,7 +28,10 @@ def test_sample_camera_matches_numpy_pinhole_and_its_ranges():
     off = eye - look
     dist, el = np.linalg.norm(off), np.arcsin(off[2] / np.linalg.norm(off))
     az = np.arctan2(off[1], off[0])
-    assert r["distance"][0] <= dist <= r["distance"][1] and r["elevation"][0] <= el <= r["elevation"][1]
+    assert (
+        r["distance"][0] <= dist <= r["distance"][1]
+        and r["elevation"][0] <= el <= r["elevation"][1]
+    )
     assert r["azimuth"][0] <= az <= r["azimuth"][1] and eye[0] > target[0]  # in front of the anchor
     rot = _np_look_at(eye, look)
     np.testing.assert_allclose(np.asarray(cam.world_to_cam), rot, atol=1e-5)
@@ -39,7 +42,9 @@ def test_sample_camera_matches_numpy_pinhole_and_its_ranges():
     np.testing.assert_allclose(uv, ref, atol=1e-5)
     assert np.all((uv > 0.0) & (uv < 1.0))  # the workspace is in view
     # the look-at point projects to the principal point
-    np.testing.assert_allclose(camera.project_points(cam, jnp.asarray(look, jnp.float32)), cam.center, atol=1e-5)
+    np.testing.assert_allclose(
+        camera.project_points(cam, jnp.asarray(look, jnp.float32)), cam.center, atol=1e-5
+    )
 
 
 def test_from_calibration_is_the_pixel_projection_normalised():

@@ -15,8 +15,8 @@ def _mujoco_camera_frame(eye, world_to_cam):
     """MuJoCo's camera frame (`cam_xpos`, `cam_xmat`: x right, y up, -z view) of a camera
     placed at `eye` with `xyaxes` from the rows (right, -down)."""
     right, up = world_to_cam[0], -world_to_cam[1]
-    xml = f"""<mujoco><worldbody><camera name="c" pos="{' '.join(map(str, eye))}"
-      xyaxes="{' '.join(map(str, right))} {' '.join(map(str, up))}"/></worldbody></mujoco>"""
+    xml = f"""<mujoco><worldbody><camera name="c" pos="{" ".join(map(str, eye))}"
+      xyaxes="{" ".join(map(str, right))} {" ".join(map(str, up))}"/></worldbody></mujoco>"""
     m = mujoco.MjModel.from_xml_string(xml)
     d = mujoco.MjData(m)
     mujoco.mj_forward(m, d)
@@ -32,14 +32,22 @@ def test_head_camera_is_scene_cam():
     pts = np.array([[0.4, -0.2, -0.05], [0.3, -0.1, 0.1]])
     pc = (pts - pos) @ xmat  # MuJoCo camera frame: x right, y up, looks along -z
     f = 0.5 * camera.HEIGHT / np.tan(0.5 * np.deg2rad(m.cam_fovy[cid]))
-    ref = np.stack([0.5 + f * pc[:, 0] / -pc[:, 2] / camera.WIDTH, 0.5 - f * pc[:, 1] / -pc[:, 2] / camera.HEIGHT], 1)
+    ref = np.stack(
+        [
+            0.5 + f * pc[:, 0] / -pc[:, 2] / camera.WIDTH,
+            0.5 - f * pc[:, 1] / -pc[:, 2] / camera.HEIGHT,
+        ],
+        1,
+    )
     uv = np.asarray(camera.project(jnp.asarray(pts, jnp.float32), camera.head_camera()))
     np.testing.assert_allclose(uv, ref, atol=1e-5)
     np.testing.assert_allclose(camera.project(jnp.asarray(pts, jnp.float32)), uv)  # the default
 
 
 def test_recording_camera_is_mujocos_camera_and_fixed_per_scene():
-    lays = jax.vmap(lambda k: scenes.sample_layout("open_drawer", k))(jax.random.split(jax.random.PRNGKey(0), 3))
+    lays = jax.vmap(lambda k: scenes.sample_layout("open_drawer", k))(
+        jax.random.split(jax.random.PRNGKey(0), 3)
+    )
     cams = jax.jit(jax.vmap(camera.recording_camera))(lays)
     lay0 = jax.tree_util.tree_map(lambda x: x[0], lays)
     cam0 = camera.recording_camera(lay0)

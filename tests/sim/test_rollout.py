@@ -208,13 +208,22 @@ def test_batched_mujoco_c_simulator_stacks_rollout_c():
     # the observer films through each scene's recording camera, or through the camera given
     cam = camera.recording_camera(lay)
     kp = camera.project(res.priors.wrist_pos[0], cam)
-    np.testing.assert_allclose(np.asarray(res.priors.keypoints_2d[0, :, 0]), np.asarray(kp), atol=1e-6)
+    np.testing.assert_allclose(
+        np.asarray(res.priors.keypoints_2d[0, :, 0]), np.asarray(kp), atol=1e-6
+    )
     heads = jax.tree_util.tree_map(lambda x: jnp.stack([x, x]), camera.head_camera())
     on_head = sim(lays, trajs, None, heads)
-    np.testing.assert_array_equal(np.asarray(on_head.priors.wrist_pos), np.asarray(res.priors.wrist_pos))
+    np.testing.assert_array_equal(
+        np.asarray(on_head.priors.wrist_pos), np.asarray(res.priors.wrist_pos)
+    )
     kp_head = camera.project(on_head.priors.wrist_pos[0])
-    np.testing.assert_allclose(np.asarray(on_head.priors.keypoints_2d[0, :, 0]), np.asarray(kp_head), atol=1e-6)
-    assert np.abs(np.asarray(on_head.priors.object_box) - np.asarray(res.priors.object_box)).max() > 0.05
+    np.testing.assert_allclose(
+        np.asarray(on_head.priors.keypoints_2d[0, :, 0]), np.asarray(kp_head), atol=1e-6
+    )
+    assert (
+        np.abs(np.asarray(on_head.priors.object_box) - np.asarray(res.priors.object_box)).max()
+        > 0.05
+    )
     with pytest.raises(ValueError, match=r"trajs must be \[B, 100, 7\]"):
         sim(lays, trajs[:, :50])
     assert rollout.default_rollouts() == ("mjx" if jax.default_backend() == "gpu" else "c")
@@ -233,4 +242,6 @@ def test_scripted_executions_hold_and_shift_the_reference():
     on = round(reference.PHASE_TIMES["open_drawer"][0] * 63)
     np.testing.assert_array_equal(ex["reach_hold"][:on], ref[:on])
     assert np.ptp(np.asarray(ex["reach_hold"][on:]), axis=0).max() == 0.0
-    np.testing.assert_allclose(ex["offset"][:, :3] - ref[:, :3], np.broadcast_to(SHIFTS["open_drawer"], (64, 3)), atol=1e-6)
+    np.testing.assert_allclose(
+        ex["offset"][:, :3] - ref[:, :3], np.broadcast_to(SHIFTS["open_drawer"], (64, 3)), atol=1e-6
+    )
