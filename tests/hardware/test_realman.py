@@ -8,6 +8,7 @@ import logging
 from pathlib import Path
 from types import SimpleNamespace
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -281,3 +282,35 @@ def test_approach_goes_to_the_branch_that_can_follow_the_trajectory():
     np.testing.assert_allclose(target, rep.joints[0], atol=1e-4)
     assert np.abs(rep.joints[0] - stand).max() > 0.5  # another branch than the one it stood on
     assert not naive.ok, "the current-joints warm start should refuse this plan"
+
+
+def test_recorded_priors_through_the_calibrated_recording_camera():
+    """The real arm's keypoint and box are the simulator's projection (`sim.camera.project`)
+    through the calibrated camera, else through the scene's nominal recording camera."""
+    from cia_jax.priors.camera import from_calibration
+    from cia_jax.sim import camera, scenes
+
+    lay = scenes.sample_layout("grasp", jax.random.PRNGKey(4))
+    qs = [np.asarray(safety.DEFAULT_START_Q) + d for d in (0.0, 0.1, 0.2)]
+    poses = []
+    for q in qs:
+        p, r = rm65.tcp_pose_in_origin(jnp.asarray(q, jnp.float32))
+        poses.append(anchor_to_flange_pose(np.asarray(p, float), _matrix_to_rotvec(np.asarray(r))))
+    poses, contact = np.stack(poses), np.zeros(3)
+    eye = np.array([1.9, 0.2, 1.0])
+    fwd = (np.asarray(lay.target) - eye) / np.linalg.norm(np.asarray(lay.target) - eye)
+    right = np.cross(fwd, [0.0, 0.0, 1.0])
+    right /= np.linalg.norm(right)
+    cam = from_calibration(
+        eye, np.stack([right, np.cross(fwd, right), fwd]), 600, 600, 320, 240, 640, 480
+    )
+    for given, source, ref_cam in (
+        (cam, "calibrated", cam),
+        (None, "scene", camera.recording_camera(lay)),
+    ):
+        arm = RealmanRM65(dry_run=True, camera=given)
+        priors, box_source, cam_source = arm._record(poses, contact, lay)
+        assert (box_source, cam_source) == ("layout", source)
+        kp = camera.project(priors.wrist_pos, ref_cam)
+        np.testing.assert_allclose(np.asarray(priors.keypoints_2d[:, 0]), np.asarray(kp), atol=1e-6)
+        assert np.all(np.isfinite(np.asarray(priors.object_box)))
