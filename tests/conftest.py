@@ -36,9 +36,24 @@ def _no_persistent_cache_in_process():
 _SHARED_DIRS = ("trajgan",)
 
 
+# The longest files start first (longest-first keeps both workers busy to the end): their
+# durations in a quiet fresh-clone CI run, 2026-12-17, were 614 s (the tiny crash/resume runs),
+# 230 s, 216 s and 155 s. xdist hands out groups in collection order.
+_FIRST = (
+    "e2e/test_crash_resume.py",
+    "align/test_train.py",
+    "parallel/test_parallel.py",
+    "adapt/test_start_joints.py",
+)
+
+
 def pytest_collection_modifyitems(config, items):
-    root = Path(__file__).parent
+    root = Path(__file__).parent.resolve()
+    rank = {}
     for item in items:
-        rel = Path(str(item.path)).resolve().relative_to(root.resolve())
+        rel = Path(str(item.path)).resolve().relative_to(root)
         group = rel.parts[0] if rel.parts[0] in _SHARED_DIRS else rel.as_posix()
         item.add_marker(pytest.mark.xdist_group(group))
+        first = rel.as_posix()
+        rank[item.nodeid] = _FIRST.index(first) if first in _FIRST else len(_FIRST)
+    items.sort(key=lambda it: rank[it.nodeid])  # stable: collection order otherwise

@@ -98,13 +98,14 @@ def test_cli_refuses_a_workdir_of_another_config_before_any_work(tmp_path):
     work.mkdir()
     stored = {**dataclasses.asdict(get_config("grasp", quick=True)), "seed": 5}
     (work / "config.json").write_text(json.dumps(stored))
+    before = (work / "config.json").read_bytes()
     r, _ = _run("--workdir", str(work))
     assert r.returncode == 2 and r.stdout == ""
     assert r.stderr.strip().splitlines() == [
         f"error: {work} was made with another config (differs in seed (5 -> 0)); resume with the "
         f"same arguments, use another --workdir, or --force-new to move it aside"
     ]
-    assert json.loads((work / "config.json").read_text()) == stored
+    assert (work / "config.json").read_bytes() == before  # the stored config is left as it was
 
 
 @pytest.mark.parametrize("table", ["table1", "table5"])
