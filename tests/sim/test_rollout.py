@@ -52,15 +52,7 @@ TOL_PROGRESS_DEFAULT = 1e-4  # m of drawer travel
 TOL_IMAGE = {"grasp": 3e-3}
 TOL_IMAGE_DEFAULT = 1e-3
 MAX_CONTACT_ROWS_DIFFERENT = 1  # the contact flag may flip one row earlier / later (measured 0)
-# A shift of 5 cm in the direction that takes the hand off the object / handle / marks.
-SHIFTS = {
-    "grasp": (0.0, 0.05, 0.0),
-    "open_drawer": (-0.05, 0.0, 0.0),
-    "close_drawer": (-0.05, 0.0, 0.0),
-    "open_fridge": (0.0, -0.05, 0.0),
-    "close_fridge": (0.0, -0.05, 0.0),
-    "wipe": (0.05, 0.0, 0.0),
-}
+SHIFTS = reference.OFFSETS  # 5 cm off the object / handle / marks
 # Closing a drawer or a door is a push: any part of the hand does it, so a shifted hand may
 # still succeed; those two are not contact-critical.
 CONTACT_CRITICAL = ("grasp", "open_drawer", "open_fridge", "wipe")
