@@ -1,7 +1,7 @@
 """The six tasks and their scene layouts, shared by the human-demo generator and the sim scenes.
 
 Every position is in the anchor frame (x forward, y left, z up, metres): the pelvis for a
-human, the robot origin for the robot (see `cia_jax/sim/rm65.py`). Ranges are `(low, high)`
+human, the robot origin for the robot (see `cia_jax/kinematics/rm65.py`). Ranges are `(low, high)`
 of uniform draws. The human demonstrations and the robot scenes draw from the same ranges,
 so that the relative motion of wrist and anchor transfers (Sec. 3.1). Evaluation layouts are
 fresh draws from the same ranges on seeds no demonstration uses

@@ -83,9 +83,9 @@ def scripted_check(
     import jax.numpy as jnp
 
     from cia_jax.adapt.reward import alignment_fitness, embed_batch
+    from cia_jax.kinematics.rotations import unwrap_axis_angle
     from cia_jax.priors import synthetic
     from cia_jax.priors.format import pad_batch
-    from cia_jax.priors.kinematics import unwrap_axis_angle
     from cia_jax.sim import camera, reference, rollout, scenes
     from cia_jax.tasks import robot_command
     from cia_jax.trajgan.data import trajectories_from_priors

@@ -117,8 +117,8 @@ def align(learned, robot, key: jax.Array, n_demos: int, two_sided: bool = True) 
       frame nearest to each robot frame, `distance` to it, `demos` and `reward` (the fitness
       `alignment_fitness` gives, which the host logged).
     """
+    from cia_jax.kinematics.rotations import unwrap_axis_angle
     from cia_jax.priors.format import pad_batch
-    from cia_jax.priors.kinematics import unwrap_axis_angle
 
     batch = pad_batch([robot])
     batch = batch.replace(wrist_rot=jax.vmap(unwrap_axis_angle)(batch.wrist_rot))

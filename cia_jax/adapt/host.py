@@ -52,8 +52,8 @@ from cia_jax.adapt.reward import REWARDS, alignment_fitness
 from cia_jax.adapt.tscem import TSCEM
 from cia_jax.align.model import IAAConfig
 from cia_jax.hardware.base import ControllerFault, SafetyError
+from cia_jax.kinematics.rotations import unwrap_axis_angle
 from cia_jax.priors.format import Priors, pad_batch
-from cia_jax.priors.kinematics import unwrap_axis_angle
 from cia_jax.tasks import robot_command
 from cia_jax.trajgan import inversion
 

@@ -25,6 +25,7 @@ import dataclasses
 import jax
 import jax.numpy as jnp
 
+from cia_jax.kinematics import rotations
 from cia_jax.priors import kinematics as kin
 from cia_jax.priors.format import Priors
 
@@ -100,8 +101,10 @@ def _perturb_body(key: jax.Array, priors: Priors, cfg: HindsightConfig):
     p0, r0 = fk(go, priors.body_pose, offsets)
     p1, r1 = fk(go, noisy, offsets)
     # Apply the chain's change to the stored priors (keeps the subject's own proportions).
-    d_rot = kin.axis_angle_to_matrix(r1) @ jnp.swapaxes(kin.axis_angle_to_matrix(r0), -1, -2)
-    rot = kin.matrix_to_axis_angle(d_rot @ kin.axis_angle_to_matrix(priors.wrist_rot))
+    d_rot = rotations.axis_angle_to_matrix(r1) @ jnp.swapaxes(
+        rotations.axis_angle_to_matrix(r0), -1, -2
+    )
+    rot = rotations.matrix_to_axis_angle(d_rot @ rotations.axis_angle_to_matrix(priors.wrist_rot))
     return p1 - p0, rot, noisy
 
 
@@ -109,8 +112,8 @@ def _perturb_wrist(key: jax.Array, priors: Priors, cfg: HindsightConfig):
     k1, k2 = jax.random.split(key)
     d_pos = cfg.sigma_pos * smooth_noise(k1, priors.mask, (3,), cfg.knots, cfg.jitter)
     d_aa = cfg.sigma_rot * smooth_noise(k2, priors.mask, (3,), cfg.knots, cfg.jitter)
-    rot = kin.matrix_to_axis_angle(
-        kin.axis_angle_to_matrix(d_aa) @ kin.axis_angle_to_matrix(priors.wrist_rot)
+    rot = rotations.matrix_to_axis_angle(
+        rotations.axis_angle_to_matrix(d_aa) @ rotations.axis_angle_to_matrix(priors.wrist_rot)
     )
     return d_pos, rot
 

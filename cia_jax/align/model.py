@@ -40,8 +40,8 @@ import flax.linen as nn
 import jax
 import jax.numpy as jnp
 
+from cia_jax.kinematics.rotations import axis_angle_to_6d
 from cia_jax.priors.format import Priors
-from cia_jax.priors.kinematics import axis_angle_to_matrix
 
 
 @dataclasses.dataclass(frozen=True)
@@ -118,7 +118,7 @@ def frame_features(priors: Priors, config: IAAConfig) -> tuple[jax.Array, jax.Ar
     vel = vel * priors.mask[:, None]  # padding repeats the last frame: zero velocity
     rot = priors.wrist_rot
     if config.rotation == "6d":
-        rot = axis_angle_to_matrix(rot)[..., :, :2].reshape(rot.shape[0], 6)
+        rot = axis_angle_to_6d(rot)
     parts = [POS_SCALE * pos, VEL_SCALE * vel, rot, priors.keypoints_2d[:, 0] - 0.5]
     if config.inputs != "pose":
         parts.append(priors.contact[:, None])

@@ -38,7 +38,7 @@ import flax.linen as nn
 import jax
 import jax.numpy as jnp
 
-from cia_jax.priors.kinematics import axis_angle_to_matrix, matrix_to_axis_angle
+from cia_jax.kinematics.rotations import axis_angle_to_matrix, matrix_to_axis_angle
 
 OBS_DIMS = {"bc": 6, "cql": 8}
 ACT_DIM = 7

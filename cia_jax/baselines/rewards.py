@@ -39,8 +39,8 @@ from cia_jax.adapt.reward import embed_batch
 from cia_jax.align.losses import normalize
 from cia_jax.align.model import IAAConfig
 from cia_jax.baselines import cls
+from cia_jax.kinematics.rotations import unwrap_axis_angle
 from cia_jax.priors.format import Priors
-from cia_jax.priors.kinematics import unwrap_axis_angle
 
 
 @dataclasses.dataclass(frozen=True)

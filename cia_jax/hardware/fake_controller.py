@@ -36,7 +36,8 @@ import time
 import jax.numpy as jnp
 import numpy as np
 
-from cia_jax.sim import rm65
+from cia_jax.kinematics import rm65
+from cia_jax.kinematics.rotations import matrix_to_euler_xyz
 
 MOTION_COMMANDS = ("movej", "movel", "movej_p", "movep_canfd", "movej_canfd")
 _DH_ROWS = [  # per joint: alpha (0.001 deg), a (1e-6 m), d (1e-6 m), offset (0.001 deg)
@@ -48,7 +49,7 @@ _DH_ROWS = [  # per joint: alpha (0.001 deg), a (1e-6 m), d (1e-6 m), offset (0.
 def _flange_pose_wire(joints_mdeg) -> list[int]:
     q = jnp.asarray(np.deg2rad(np.asarray(joints_mdeg, float) / 1e3), jnp.float32)
     p, r = rm65.flange_pose(q)
-    e = np.asarray(rm65.matrix_to_euler_xyz(r), float)
+    e = np.asarray(matrix_to_euler_xyz(r), float)
     return [round(v * 1e6) for v in np.asarray(p, float)] + [round(v * 1e3) for v in e]
 
 

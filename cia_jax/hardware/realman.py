@@ -1,6 +1,6 @@
 """Realman RM65 + Inspire hand adapter over Realman's official Python SDK (`Robotic_Arm`).
 
-Frames. Trajectories are in the anchor frame (robot origin, `cia_jax/sim/rm65.py`); the
+Frames. Trajectories are in the anchor frame (robot origin, `cia_jax/kinematics/rm65.py`); the
 controller takes flange poses `[x, y, z, rx, ry, rz]` (metres, radians, Realman's fixed-axis
 X-Y-Z euler, R = Rz Ry Rx) in `base_link`, with the work frame "World" (the base) and the
 tool frame "Arm_Tip" (the flange), both checked to be identity at `connect`. Conversion:
@@ -55,6 +55,7 @@ in single-thread mode takes the timeout in seconds as `block`; the arrival repor
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import logging
 import socket
@@ -73,9 +74,10 @@ from cia_jax.hardware.base import (
     SafetyReport,
 )
 from cia_jax.hardware.safety import SafetyConfig, check_trajectory, resolve_start, well_formed
+from cia_jax.kinematics import rm65, rotations
 from cia_jax.priors.camera import PinholeCamera
 from cia_jax.priors.format import Priors
-from cia_jax.sim import camera, rm65
+from cia_jax.sim import camera
 
 log = logging.getLogger(__name__)
 _B = np.asarray(rm65.BASE_ROT_IN_ORIGIN, float)
@@ -99,60 +101,25 @@ def _import_sdk():
     return sdk
 
 
-# --- rotations and frames (numpy float64) ------------------------------------------------------
+# --- frames (numpy float64, with the formulas of `cia_jax.kinematics.rotations`) --------------
 
-
-def _rotvec_to_matrix(v: np.ndarray) -> np.ndarray:
-    angle = np.linalg.norm(v)
-    if angle < 1e-12:
-        return np.eye(3)
-    k = v / angle
-    kx = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
-    return np.eye(3) + np.sin(angle) * kx + (1 - np.cos(angle)) * kx @ kx
-
-
-def _matrix_to_rotvec(r: np.ndarray) -> np.ndarray:
-    cos = np.clip((np.trace(r) - 1) / 2, -1.0, 1.0)
-    angle = np.arccos(cos)
-    if angle < 1e-9:
-        return np.zeros(3)
-    if angle > np.pi - 1e-6:  # axis from the symmetric part
-        k = np.sqrt(np.maximum((np.diag(r) + 1) / 2, 0.0))
-        i = int(np.argmax(k))
-        k[(i + 1) % 3] = np.copysign(k[(i + 1) % 3], r[i, (i + 1) % 3])
-        k[(i + 2) % 3] = np.copysign(k[(i + 2) % 3], r[i, (i + 2) % 3])
-        return angle * k / np.linalg.norm(k)
-    vee = np.array([r[2, 1] - r[1, 2], r[0, 2] - r[2, 0], r[1, 0] - r[0, 1]])
-    return angle / (2 * np.sin(angle)) * vee
-
-
-def _euler_to_matrix(e) -> np.ndarray:
-    """Realman euler `[rx, ry, rz]` to `[3, 3]`: R = Rz Ry Rx (as `rm65.euler_xyz_to_matrix`)."""
-    (cx, cy, cz), (sx, sy, sz) = np.cos(e), np.sin(e)
-    rx = np.array([[1, 0, 0], [0, cx, -sx], [0, sx, cx]])
-    ry = np.array([[cy, 0, sy], [0, 1, 0], [-sy, 0, cy]])
-    rz = np.array([[cz, -sz, 0], [sz, cz, 0], [0, 0, 1]])
-    return rz @ ry @ rx
-
-
-def _matrix_to_euler(r) -> np.ndarray:
-    ry = np.arcsin(np.clip(-r[2, 0], -1.0, 1.0))
-    return np.array([np.arctan2(r[2, 1], r[2, 2]), ry, np.arctan2(r[1, 0], r[0, 0])])
+_aa_to_mat = functools.partial(rotations.axis_angle_to_matrix, xp=np)
+_mat_to_aa = functools.partial(rotations.matrix_to_axis_angle, xp=np)
 
 
 def anchor_to_flange_pose(pos: np.ndarray, rotvec: np.ndarray) -> np.ndarray:
     """Anchor-frame tcp `(pos [3] m, rotvec [3])` to the controller's flange pose `[6]` in base."""
-    r_bf = _B.T @ _rotvec_to_matrix(np.asarray(rotvec, float))
+    r_bf = _B.T @ _aa_to_mat(np.asarray(rotvec, float))
     p_bf = _B.T @ (np.asarray(pos, float) - _b) - r_bf @ _t
-    return np.concatenate([p_bf, _matrix_to_euler(r_bf)])
+    return np.concatenate([p_bf, rotations.matrix_to_euler_xyz(r_bf, xp=np)])
 
 
 def flange_pose_to_anchor(pose: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Controller flange pose `[6]` in base to the anchor-frame tcp `(pos [3], rotvec [3])`."""
     pose = np.asarray(pose, float)
-    r_bf = _euler_to_matrix(pose[3:])
+    r_bf = rotations.euler_xyz_to_matrix(pose[3:], xp=np)
     pos = _b + _B @ (pose[:3] + r_bf @ _t)
-    return pos, _matrix_to_rotvec(_B @ r_bf)
+    return pos, _mat_to_aa(_B @ r_bf)
 
 
 def resample(traj: np.ndarray, src_dt: float, dst_dt: float) -> np.ndarray:
@@ -168,9 +135,9 @@ def resample(traj: np.ndarray, src_dt: float, dst_dt: float) -> np.ndarray:
     out = np.empty((t.shape[0], 7))
     out[:, :3] = (1 - w) * traj[i, :3] + w * traj[i + 1, :3]
     for n, (a, c, s) in enumerate(zip(traj[i, 3:6], traj[i + 1, 3:6], w[:, 0], strict=True)):
-        ra = _rotvec_to_matrix(a)
-        rel = _matrix_to_rotvec(ra.T @ _rotvec_to_matrix(c))
-        out[n, 3:6] = _matrix_to_rotvec(ra @ _rotvec_to_matrix(s * rel))
+        ra = _aa_to_mat(a)
+        rel = _mat_to_aa(ra.T @ _aa_to_mat(c))
+        out[n, 3:6] = _mat_to_aa(ra @ _aa_to_mat(s * rel))
     out[:, 6] = traj[np.round(t).astype(int), 6]
     return out
 

@@ -9,16 +9,17 @@ position (metres), tcp rotation as axis-angle (radians), gripper command in [0, 
    motions, with a margin);
 3. gripper within [0, 1];
 4. success confidence (Eq. confidence) at or above the threshold (0.99), when given;
-5. IK feasibility within joint limits: damped least squares on `rm65.tcp_pose_in_origin`,
-   position and orientation, warm-started frame to frame from the trajectory's start joints
-   (the plan's carried start, `resolve_start`, or its start branch); residual below 5 mm and
-   3 deg at every frame;
+5. IK feasibility within joint limits: the project's damped least squares
+   (`cia_jax.kinematics.ik`, unweighted, steps of at most 0.3 rad) on the RM65 tcp, position
+   and orientation, warm-started frame to frame from the trajectory's start joints (the
+   plan's carried start, `resolve_start`, or its start branch); residual below 5 mm and 3 deg
+   at every frame;
 6. joint speed `|dq| / dt` within the vendor maxima `rm65.JOINT_SPEED_MAX`;
 7. frame-to-frame joint change within `rm65.PASS_THROUGH_MAX_STEP` (10 deg), beyond which the
    controller's pass-through mode does not respond.
 
 The joint trajectory it returns is what a joint-space adapter would stream. The IK core is a
-jitted pure function, vmappable over trajectories (`solve_ik_batch`), so every elite of a
+jitted pure function, vmappable over trajectories (`trajectory_ik_batch`), so every elite of a
 TS-CEM iteration can be checked in one call.
 """
 
@@ -32,8 +33,9 @@ import jax.numpy as jnp
 import numpy as np
 
 from cia_jax.hardware.base import SafetyReport
-from cia_jax.priors.kinematics import axis_angle_to_matrix
-from cia_jax.sim import control, rm65, rollout
+from cia_jax.kinematics import ik, rm65
+from cia_jax.kinematics.rotations import axis_angle_to_matrix
+from cia_jax.sim import control, rollout
 from cia_jax.tasks import LAYOUT_RANGES
 
 DEG = np.pi / 180.0
@@ -119,59 +121,21 @@ class SafetyConfig:
 # --- IK core (pure JAX) ------------------------------------------------------------------------
 
 
-def _rot_error(r_target: jax.Array, r: jax.Array) -> jax.Array:
-    """`[3]` rotation vector taking `r` to `r_target` (log map of r_target r^T), anchor frame."""
-    re = r_target @ r.T
-    cos = jnp.clip((jnp.trace(re) - 1.0) * 0.5, -1.0, 1.0)
-    angle = jnp.arccos(cos)
-    vee = 0.5 * jnp.stack([re[2, 1] - re[1, 2], re[0, 2] - re[2, 0], re[1, 0] - re[0, 1]])
-    sin = jnp.sin(angle)
-    scale = jnp.where(sin > 1e-6, angle / jnp.maximum(sin, 1e-6), 1.0)
-    return vee * scale
+# The safety checks' `ik.dls_step` parameters besides `limit` and `damping` (from the config):
+# no rotation weighting, at most 0.3 rad of joint change per iteration, the arccos log map.
+DLS_PARAMS = {"rot_weight": 1.0, "max_step": 0.3, "rot_log": "acos"}
 
 
-def _tcp_and_jacobian(q: jax.Array):
-    """TCP pose in the anchor frame and its `[6, 6]` geometric Jacobian (linear; angular)."""
-    p, r = rm65.link_transforms(q)
-    rb = jnp.asarray(rm65.BASE_ROT_IN_ORIGIN, q.dtype)
-    tcp_b = p[-1] + r[-1] @ jnp.asarray(rm65.TCP_IN_FLANGE, q.dtype)
-    axes = r[:, :, 2]  # joint i rotates about z of frame i (modified DH), base frame
-    jv = jnp.cross(axes, tcp_b[None, :] - p)  # [6, 3]
-    jac = jnp.concatenate([rb @ jv.T, rb @ axes.T], axis=0)
-    tcp = jnp.asarray(rm65.BASE_POS_IN_ORIGIN, q.dtype) + rb @ tcp_b
-    return tcp, rb @ r[-1], jac
-
-
-def _dls_solve(q, pos_t, rot_t, iters, damping, limit):
-    eye = jnp.eye(6, dtype=q.dtype)
-
-    def body(_, q):
-        p, r, jac = _tcp_and_jacobian(q)
-        err = jnp.concatenate([pos_t - p, _rot_error(rot_t, r)])
-        dq = jac.T @ jnp.linalg.solve(jac @ jac.T + damping**2 * eye, err)
-        dq = dq * jnp.minimum(1.0, 0.3 / jnp.maximum(jnp.max(jnp.abs(dq)), 1e-9))
-        return jnp.clip(q + dq, -limit, limit)
-
-    q = jax.lax.fori_loop(0, iters, body, q)
-    p, r, _ = _tcp_and_jacobian(q)
-    return q, jnp.linalg.norm(pos_t - p), jnp.linalg.norm(_rot_error(rot_t, r))
-
-
-def _solve_ik(pos, rotvec, q0, limit, iters_first, iters, damping):
+def _trajectory_ik(pos, rotvec, q0, limit, iters_first, iters, damping):
     rot = jax.vmap(axis_angle_to_matrix)(rotvec)
-    q_first, pe0, re0 = _dls_solve(q0, pos[0], rot[0], iters_first, damping, limit)
-
-    def step(q, target):
-        q, pe, re = _dls_solve(q, target[0], target[1], iters, damping, limit)
-        return q, (q, pe, re)
-
-    _, (qs, pe, re) = jax.lax.scan(step, q_first, (pos[1:], rot[1:]))
-    qs = jnp.concatenate([q_first[None], qs])
-    return qs, jnp.concatenate([pe0[None], pe]), jnp.concatenate([re0[None], re])
+    return ik.dls_solve_path(
+        pos, rot, q0, iters_first, iters, limit=limit, damping=damping, **DLS_PARAMS
+    )
 
 
-solve_ik = jax.jit(_solve_ik, static_argnames=("iters_first", "iters"))
-solve_ik.__doc__ = """Damped least squares IK of a tcp trajectory, warm-started frame to frame.
+trajectory_ik = jax.jit(_trajectory_ik, static_argnames=("iters_first", "iters"))
+trajectory_ik.__doc__ = """The safety checks' IK of a tcp trajectory (`ik.dls_solve_path`, the
+project's one DLS, with `DLS_PARAMS`), warm-started frame to frame.
 
 Args:
   pos: `[T, 3]` tcp positions, anchor frame, metres.
@@ -184,9 +148,9 @@ Args:
 Returns:
   `(q [T, 6] radians, pos_err [T] metres, rot_err [T] radians)`.
 """
-# `solve_ik` vmapped over trajectories: `pos [B, T, 3], rotvec [B, T, 3]`, shared `q0`.
-solve_ik_batch = jax.jit(
-    jax.vmap(_solve_ik, in_axes=(0, 0, None, None, None, None, None)),
+# `trajectory_ik` vmapped over trajectories: `pos [B, T, 3], rotvec [B, T, 3]`, shared `q0`.
+trajectory_ik_batch = jax.jit(
+    jax.vmap(_trajectory_ik, in_axes=(0, 0, None, None, None, None, None)),
     static_argnums=(4, 5),
 )
 
@@ -299,7 +263,7 @@ def check_trajectory(
         reasons.append(f"success confidence {confidence:.4f} below {cfg.min_confidence}")
 
     limit = np.asarray(cfg.joint_limit)
-    q, pe, re = solve_ik(
+    q, pe, re = trajectory_ik(
         jnp.asarray(pos, jnp.float32), jnp.asarray(rotvec, jnp.float32),
         jnp.asarray(cfg.start_q, jnp.float32), jnp.asarray(limit, jnp.float32),
         cfg.ik_iters_first, cfg.ik_iters, jnp.float32(cfg.damping),

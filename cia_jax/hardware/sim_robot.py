@@ -37,8 +37,8 @@ import numpy as np
 from cia_jax.hardware.base import AdapterBase, Execution, SafetyError, SafetyReport
 from cia_jax.hardware.realman import resample
 from cia_jax.hardware.safety import SafetyConfig, check_trajectory, resolve_start, well_formed
+from cia_jax.kinematics.rotations import unwrap_axis_angle
 from cia_jax.priors.format import Priors
-from cia_jax.priors.kinematics import unwrap_axis_angle
 from cia_jax.sim import camera, control, randomize, scenes
 from cia_jax.sim import model as sim_model
 from cia_jax.sim.rollout import ik_seeds, rollout_c

@@ -39,8 +39,8 @@ from cia_jax.adapt.candidates import candidate_plans_traced
 from cia_jax.adapt.reward import alignment_fitness
 from cia_jax.adapt.tscem import TSCEM, TSCEMState
 from cia_jax.align.model import IAAConfig
+from cia_jax.kinematics.rotations import unwrap_axis_angle
 from cia_jax.parallel.mesh import check_divisible, mesh_axis, replicated
-from cia_jax.priors.kinematics import unwrap_axis_angle
 from cia_jax.sim import model as sim_model
 from cia_jax.sim import scenes
 from cia_jax.sim.rollout import rollout

@@ -7,8 +7,9 @@ or, on the real arm, by a calibrated external camera (`from_calibration`). The c
 never reads this camera.
 
 Conventions: anchor frame (x forward, y left, z up, metres); `world_to_cam` rows are the
-camera axes x right, y down, z forward (`kinematics.look_at`); image coordinates are
-normalised, u right and v down, `[0, 1]` inside the image (`kinematics.project`).
+camera axes x right, y down, z forward (`cia_jax.kinematics.rotations.look_at`); image
+coordinates are normalised, u right and v down, `[0, 1]` inside the image
+(`priors.kinematics.project`).
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
+from cia_jax.kinematics import rotations
 from cia_jax.priors import kinematics as kin
 
 # The human camera distribution (`synthetic._render`): azimuth about the anchor's +x (in front
@@ -71,7 +73,9 @@ def sample_camera(keys: jax.Array, target: jax.Array) -> PinholeCamera:
     )
     focal = jnp.full(2, 1.0) * u(keys[3], r["focal"])
     center = 0.5 + jax.random.normal(keys[4], (2,)) * r["center_std"]
-    return PinholeCamera(eye, kin.look_at(eye, look, jnp.array([0.0, 0.0, 1.0])), focal, center)
+    return PinholeCamera(
+        eye, rotations.look_at(eye, look, jnp.array([0.0, 0.0, 1.0])), focal, center
+    )
 
 
 def project_points(cam: PinholeCamera, points: jax.Array) -> jax.Array:

@@ -29,6 +29,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from cia_jax.kinematics import rotations
 from cia_jax.priors import kinematics as kin
 from cia_jax.priors.format import META, Priors, PriorsError, priors_from_arrays, read_npz
 from cia_jax.priors.smoothing import smooth_priors_arrays
@@ -45,7 +46,7 @@ def _derive(global_orient, body_pose, transl, offsets, focal, center):
         global_orient, body_pose, transl
     )
     kp = kin.project(joints, focal, center)[:, _KEYPOINT_ORDER]
-    return wrist_pos, kin.unwrap_axis_angle(wrist_rot), kp
+    return wrist_pos, rotations.unwrap_axis_angle(wrist_rot), kp
 
 
 def _check(arrays: dict, where: str, key: str, shape: tuple) -> np.ndarray:

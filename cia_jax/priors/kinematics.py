@@ -1,7 +1,8 @@
-"""Human kinematic chain (SMPL-X body, 22 joints), retargeting to the pelvis anchor, camera.
+"""Human kinematic chain (SMPL-X body, 22 joints), retargeting to the pelvis anchor, projection.
 
-Pure JAX. SMPL-X's canonical frame has x to the body's left, y up, z forward; the anchor frame
-used everywhere else in cia-jax has x forward, y left, z up (`SMPL_TO_ANCHOR`). Rest-pose
+Pure JAX; the rotation helpers are `cia_jax.kinematics.rotations`. SMPL-X's canonical frame
+has x to the body's left, y up, z forward; the anchor frame used everywhere else in cia-jax
+has x forward, y left, z up (`SMPL_TO_ANCHOR`). Rest-pose
 offsets are built from published anthropometric segment proportions (Winter, *Biomechanics and
 Motor Control of Human Movement*, segment lengths as fractions of body height H), in the SMPL-X
 T-pose: arms horizontal, palms down.
@@ -12,6 +13,8 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 import numpy as np
+
+from cia_jax.kinematics.rotations import axis_angle_to_matrix, matrix_to_axis_angle
 
 JOINT_NAMES = (
     "pelvis", "left_hip", "right_hip", "spine1", "left_knee", "right_knee", "spine2",
@@ -69,57 +72,6 @@ def rest_offsets(height: float | jax.Array = 1.7, arm_scale: float | jax.Array =
     """
     scale = jnp.ones((22, 1)).at[jnp.array([18, 19, 20, 21])].set(arm_scale)
     return jnp.asarray(_OFFSETS_H, jnp.float32) * height * scale
-
-
-def axis_angle_to_matrix(aa: jax.Array) -> jax.Array:
-    """Rodrigues: `[..., 3]` axis-angle (radians) to `[..., 3, 3]`; exact and smooth at 0."""
-    theta2 = jnp.sum(aa * aa, axis=-1, keepdims=True)[..., None]
-    small = theta2 < 1e-8
-    # sin(t)/t and (1-cos t)/t^2 with Taylor expansions near zero; the safe value keeps the
-    # unused branch (and so the gradient) finite at exactly zero.
-    safe2 = jnp.where(small, 1.0, theta2)
-    theta = jnp.sqrt(safe2)
-    a = jnp.where(small, 1.0 - theta2 / 6.0, jnp.sin(theta) / theta)
-    b = jnp.where(small, 0.5 - theta2 / 24.0, (1.0 - jnp.cos(theta)) / safe2)
-    x, y, z = aa[..., 0], aa[..., 1], aa[..., 2]
-    zero = jnp.zeros_like(x)
-    k = jnp.stack([zero, -z, y, z, zero, -x, -y, x, zero], axis=-1).reshape(aa.shape[:-1] + (3, 3))
-    eye = jnp.eye(3, dtype=aa.dtype)
-    return eye + a * k + b * (k @ k)
-
-
-def matrix_to_axis_angle(r: jax.Array) -> jax.Array:
-    """`[..., 3, 3]` rotation matrices to `[..., 3]` axis-angle (angle in [0, pi]).
-
-    Uses the quaternion route (Shepperd's method via the largest diagonal term), which is
-    stable near 0 and near pi.
-    """
-    m = r
-    tr = m[..., 0, 0] + m[..., 1, 1] + m[..., 2, 2]
-    cands = jnp.stack(
-        [
-            jnp.stack([1 + tr, m[..., 2, 1] - m[..., 1, 2], m[..., 0, 2] - m[..., 2, 0],
-                       m[..., 1, 0] - m[..., 0, 1]], -1),
-            jnp.stack([m[..., 2, 1] - m[..., 1, 2], 1 + m[..., 0, 0] - m[..., 1, 1] - m[..., 2, 2],
-                       m[..., 0, 1] + m[..., 1, 0], m[..., 0, 2] + m[..., 2, 0]], -1),
-            jnp.stack([m[..., 0, 2] - m[..., 2, 0], m[..., 0, 1] + m[..., 1, 0],
-                       1 - m[..., 0, 0] + m[..., 1, 1] - m[..., 2, 2], m[..., 1, 2] + m[..., 2, 1]], -1),
-            jnp.stack([m[..., 1, 0] - m[..., 0, 1], m[..., 0, 2] + m[..., 2, 0],
-                       m[..., 1, 2] + m[..., 2, 1], 1 - m[..., 0, 0] - m[..., 1, 1] + m[..., 2, 2]], -1),
-        ],
-        axis=-2,
-    )  # fmt: skip
-    diag = jnp.stack([tr, m[..., 0, 0], m[..., 1, 1], m[..., 2, 2]], -1)
-    idx = jnp.argmax(diag, axis=-1)
-    q = jnp.take_along_axis(cands, idx[..., None, None], axis=-2)[..., 0, :]
-    q = q / jnp.linalg.norm(q, axis=-1, keepdims=True)
-    q = jnp.where(q[..., :1] < 0, -q, q)  # w >= 0 -> angle in [0, pi]
-    w, v = q[..., 0], q[..., 1:]
-    s = jnp.linalg.norm(v, axis=-1)
-    angle = 2.0 * jnp.arctan2(s, w)
-    # angle / sin(angle/2) with its limit 2 at zero.
-    factor = jnp.where(s < 1e-7, 2.0 / jnp.maximum(w, 1e-7), angle / jnp.maximum(s, 1e-12))
-    return v * factor[..., None]
 
 
 def forward_kinematics(
@@ -191,37 +143,4 @@ def project(points_cam: jax.Array, focal: jax.Array, center: jax.Array) -> jax.A
     return points_cam[..., :2] / z * focal + center
 
 
-def look_at(eye: jax.Array, target: jax.Array, up: jax.Array) -> jax.Array:
-    """`[3, 3]` world-to-camera rotation (rows: camera x right, y down, z forward)."""
-    fwd = target - eye
-    fwd = fwd / jnp.linalg.norm(fwd)
-    right = jnp.cross(fwd, up)
-    right = right / jnp.linalg.norm(right)
-    down = jnp.cross(fwd, right)
-    return jnp.stack([right, down, fwd])
-
-
 retarget_sequence = jax.jit(jax.vmap(retarget, in_axes=(0, 0, None)))
-
-
-def unwrap_axis_angle(aa: jax.Array) -> jax.Array:
-    """Makes an axis-angle sequence `[T, 3]` continuous in time.
-
-    `matrix_to_axis_angle` returns angles in [0, pi], so a rotation near pi (a hand pointing
-    its fingers down has one) flips between `+pi n` and `-pi n` from frame to frame, and
-    anything that interpolates or learns the sequence sees jumps of 2 pi. Each frame keeps
-    whichever of `theta n` and `(theta - 2 pi) n` (the same rotation) is nearer the previous
-    frame, starting from frame 0 as given. Rodrigues' formula accepts any angle, so the result
-    is a valid rotation vector of every frame.
-    """
-
-    def step(prev, x):
-        theta = jnp.linalg.norm(x)
-        axis = x / jnp.maximum(theta, 1e-9)
-        cands = jnp.stack([x, axis * (theta - 2 * jnp.pi), axis * (theta + 2 * jnp.pi)])
-        best = cands[jnp.argmin(jnp.linalg.norm(cands - prev, axis=1))]
-        best = jnp.where(theta < 1e-9, x, best)
-        return best, best
-
-    _, out = jax.lax.scan(step, aa[0], aa)
-    return out

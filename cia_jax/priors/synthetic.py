@@ -23,11 +23,16 @@ import jax.numpy as jnp
 import numpy as np
 
 from cia_jax import tasks as task_defs
+from cia_jax.kinematics.rotations import (
+    axis_angle_to_matrix,
+    matrix_to_axis_angle,
+    rot_z,
+    unwrap_axis_angle,
+)
 from cia_jax.priors import kinematics as kin
 from cia_jax.priors.camera import sample_camera
 from cia_jax.priors.format import Priors, priors_from_arrays
 from cia_jax.priors.smoothing import smooth_priors_arrays
-from cia_jax.sim.rm65 import rot_z
 
 TASKS = task_defs.TASKS
 FPS = 30.0
@@ -135,15 +140,13 @@ def plan_from_layout(task: str, lay, key: jax.Array | None) -> dict:
         raise ValueError(f"unknown task '{task}'; valid tasks: {', '.join(TASKS)}")
     hr = task_defs.HOME_RANGES
     plan["home"] = jnp.array([_u(k[1], hr["x"]), _u(k[2], hr["y"]), _u(k[3], hr["z"])])
-    plan["home_rot"] = kin.axis_angle_to_matrix(
-        ref[0, 3:6]
-    )  # rest pose already oriented for the task
+    plan["home_rot"] = axis_angle_to_matrix(ref[0, 3:6])  # rest pose already oriented for the task
     return plan
 
 
 def _slerp(r0, r1, s):
-    rel = kin.matrix_to_axis_angle(r0.T @ r1)
-    return r0 @ kin.axis_angle_to_matrix(rel * s)
+    rel = matrix_to_axis_angle(r0.T @ r1)
+    return r0 @ axis_angle_to_matrix(rel * s)
 
 
 def _min_jerk(s):
@@ -158,7 +161,7 @@ def _ref_at(plan, u):
     w = x - i
     ref = plan["ref"]
     pos = ref[i, :3] * (1 - w) + ref[i + 1, :3] * w
-    r0, r1 = kin.axis_angle_to_matrix(ref[i, 3:6]), kin.axis_angle_to_matrix(ref[i + 1, 3:6])
+    r0, r1 = axis_angle_to_matrix(ref[i, 3:6]), axis_angle_to_matrix(ref[i + 1, 3:6])
     contact = jnp.where(w < 0.5, plan["ref_contact"][i], plan["ref_contact"][i + 1])
     return pos, _slerp(r0, r1, w), contact
 
@@ -216,7 +219,7 @@ def _arm_ik(targets_pos, targets_rot, offsets, base_pose):
 
     def fk(params):
         # Only the pelvis -> right-wrist chain matters for the wrist (root rotation zeroed).
-        local = kin.axis_angle_to_matrix(params.reshape(7, 3))
+        local = axis_angle_to_matrix(params.reshape(7, 3))
         pos, rot = jnp.zeros(3), jnp.eye(3)
         for i in range(7):
             pos = pos + rot @ chain_off[i]
@@ -225,7 +228,7 @@ def _arm_ik(targets_pos, targets_rot, offsets, base_pose):
 
     def residual(params, tp, tr, prev):
         p, r = fk(params)
-        rot_err = kin.matrix_to_axis_angle(tr.T @ r)
+        rot_err = matrix_to_axis_angle(tr.T @ r)
         damp = jnp.sqrt(reg.reshape(-1)) * 0.05 * (params - prev)
         return jnp.concatenate([(p - tp) * 10.0, rot_err * 1.0, damp])
 
@@ -285,7 +288,7 @@ def _render(plan: dict, key: jax.Array) -> dict:
     eye, world_to_cam, focal, center = cam.eye, cam.world_to_cam, cam.focal, cam.center
     c = jnp.asarray(kin.SMPL_TO_ANCHOR, jnp.float32)
     root = world_to_cam @ c  # body canonical -> camera
-    global_orient = jnp.broadcast_to(kin.matrix_to_axis_angle(root), (T_MAX, 3))
+    global_orient = jnp.broadcast_to(matrix_to_axis_angle(root), (T_MAX, 3))
     transl = world_to_cam @ (-eye)
     # Extraction noise on the estimated body pose (the OSX-style mesh recovery).
     noisy_pose = body_pose + jax.random.normal(k[12], body_pose.shape) * 0.01
@@ -317,7 +320,7 @@ def _render(plan: dict, key: jax.Array) -> dict:
     wrist_pos, wrist_rot = jax.vmap(kin.retarget, in_axes=(0, 0, None))(
         global_orient, noisy_pose, offsets
     )
-    wrist_rot = kin.unwrap_axis_angle(wrist_rot)  # continuous in time (fingers-down is near pi)
+    wrist_rot = unwrap_axis_angle(wrist_rot)  # continuous in time (fingers-down is near pi)
     return dict(
         wrist_pos=wrist_pos, wrist_rot=wrist_rot, keypoints_2d=jnp.clip(kp, 0.0, 1.0),
         contact=contact_obs, object_box=jnp.clip(box, 0.0, 1.0), body_pose=noisy_pose,

@@ -22,6 +22,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from cia_jax.kinematics import rotations
 from cia_jax.priors.camera import PinholeCamera, project_points, sample_camera
 
 WIDTH, HEIGHT = 640, 480  # pixels
@@ -29,12 +30,12 @@ FOVY_DEG = 58.0  # D435 colour stream, vertical
 
 
 def look_at(eye: np.ndarray, target: np.ndarray, up=(0.0, 0.0, 1.0)) -> np.ndarray:
-    """Camera rotation `[3, 3]` (columns: x right, y up, z backward) looking from eye to target."""
-    back = np.asarray(eye, float) - np.asarray(target, float)
-    back /= np.linalg.norm(back)
-    right = np.cross(np.asarray(up, float), back)
-    right /= np.linalg.norm(right)
-    return np.stack([right, np.cross(back, right), back], axis=1)
+    """Camera rotation `[3, 3]` (columns: x right, y up, z backward, MuJoCo's convention)
+    looking from eye to target: `rotations.look_at`'s rows with y and z negated, float64."""
+    rows = rotations.look_at(
+        np.asarray(eye, float), np.asarray(target, float), np.asarray(up, float), np
+    )
+    return np.stack([rows[0], -rows[1], -rows[2]], axis=1)
 
 
 CAMERA_POS = np.array([-0.05, 0.05, 0.72])

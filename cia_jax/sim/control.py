@@ -2,61 +2,44 @@
 
 A trajectory row is `[7]`: tcp position (metres, anchor frame), tcp rotation (axis-angle,
 anchor frame), gripper command in [0, 1]. `ik_step` moves a joint command toward the row's
-pose with a few DLS iterations, then limits the change by the vendor joint speed limits over
-the control period and clamps to the joint position limits (with a small margin). The
-Jacobian is the geometric one of the analytic DH chain (`rm65.link_transforms`), so the
-controller needs no simulator state and runs the same in MJX, MuJoCo C and on hardware.
+pose with a few iterations of the project's one DLS IK (`cia_jax.kinematics.ik.dls_step`, with
+the controller's parameters `DLS_PARAMS`), then limits the change by the vendor joint speed
+limits over the control period and clamps to the joint position limits (with a small
+margin). The Jacobian is the geometric one of the analytic DH chain
+(`cia_jax.kinematics.rm65`), so the controller needs no simulator state and runs the same in
+MJX, MuJoCo C and on hardware.
 """
 
 from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
-from cia_jax.priors.kinematics import axis_angle_to_matrix, matrix_to_axis_angle
-from cia_jax.sim import rm65
+from cia_jax.kinematics import ik, rm65
+from cia_jax.kinematics.rotations import axis_angle_to_matrix, matrix_to_axis_angle
 
 DAMPING = 0.03  # DLS damping lambda (metres / radians)
 ROT_WEIGHT = 0.3  # metres per radian: weight of orientation error against position error
 LIMIT_MARGIN = 2.0 * rm65.DEG  # stay this far inside the joint position limits
 IK_ITERS = 3  # DLS iterations per control period
-
-
-def tcp_pose_and_jacobian(q: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array]:
-    """TCP pose and geometric Jacobian in the anchor frame.
-
-    Args:
-      q: `[6]` joint angles, radians.
-
-    Returns:
-      `(pos [3] metres, rot [3, 3], jac [6, 6])`; jac rows are linear then angular velocity.
-    """
-    q = jnp.asarray(q, jnp.float32)
-    lp, lr = rm65.link_transforms(q)
-    rb = jnp.asarray(rm65.BASE_ROT_IN_ORIGIN, q.dtype)
-    pb = jnp.asarray(rm65.BASE_POS_IN_ORIGIN, q.dtype)
-    tcp_b = lp[-1] + lr[-1] @ jnp.asarray(rm65.TCP_IN_FLANGE, q.dtype)
-    axes = lr[:, :, 2]  # joint i rotates about z of DH frame i
-    lin = jnp.cross(axes, tcp_b[None, :] - lp)
-    jac = jnp.concatenate([(lin @ rb.T).T, (axes @ rb.T).T], axis=0)
-    return pb + rb @ tcp_b, rb @ lr[-1], jac
+# The controller's `ik.dls_step` parameters: joint limits less the margin, quaternion log map.
+DLS_PARAMS = {
+    "limit": np.asarray(rm65.JOINT_LIMIT - LIMIT_MARGIN, np.float32),
+    "damping": DAMPING,
+    "rot_weight": ROT_WEIGHT,
+    "max_step": None,
+    "rot_log": "quaternion",
+}
 
 
 def pose_error(q: jax.Array, target: jax.Array) -> jax.Array:
     """`[6]` error (position metres, rotation vector radians) from tcp(q) to `target [6]`."""
-    pos, rot, _ = tcp_pose_and_jacobian(q)
-    r_err = axis_angle_to_matrix(target[3:6]) @ rot.T
-    return jnp.concatenate([target[:3] - pos, matrix_to_axis_angle(r_err)])
+    return ik.pose_error(q, target[:3], axis_angle_to_matrix(target[3:6]))
 
 
-def _dls(q: jax.Array, target: jax.Array) -> jax.Array:
-    pos, rot, jac = tcp_pose_and_jacobian(q)
-    r_err = axis_angle_to_matrix(target[3:6]) @ rot.T
-    err = jnp.concatenate([target[:3] - pos, ROT_WEIGHT * matrix_to_axis_angle(r_err)])
-    w = jnp.concatenate([jnp.ones(3), jnp.full(3, ROT_WEIGHT)])
-    jw = jac * w[:, None]
-    dq = jw.T @ jnp.linalg.solve(jw @ jw.T + DAMPING**2 * jnp.eye(6), err)
-    return q + dq
+def _solve(q: jax.Array, target: jax.Array, iters: int) -> jax.Array:
+    return ik.dls_solve(q, target[:3], axis_angle_to_matrix(target[3:6]), iters, **DLS_PARAMS)
 
 
 def clamp_joints(q: jax.Array) -> jax.Array:
@@ -79,24 +62,23 @@ def ik_step(q: jax.Array, target: jax.Array, dt: float, iters: int = IK_ITERS) -
     """
     q = jnp.asarray(q, jnp.float32)
     target = jnp.asarray(target, jnp.float32)
-    q_new = jax.lax.fori_loop(0, iters, lambda _, x: clamp_joints(_dls(x, target)), q)
+    q_new = _solve(q, target, iters)
     vmax = jnp.asarray(rm65.JOINT_SPEED_MAX, q.dtype) * dt
     return clamp_joints(q + jnp.clip(q_new - q, -vmax, vmax))
 
 
-def solve_ik(q0: jax.Array, target: jax.Array, iters: int = 60) -> jax.Array:
-    """Static IK (no speed limit) from seed `q0 [6]` to the tcp pose `target [>=6]`; `[6]`."""
-    q0 = jnp.asarray(q0, jnp.float32)
-    target = jnp.asarray(target, jnp.float32)
-    return jax.lax.fori_loop(0, iters, lambda _, x: clamp_joints(_dls(x, target)), q0)
+def pose_ik(q0: jax.Array, target: jax.Array, iters: int = 60) -> jax.Array:
+    """Static IK of one pose (no speed limit) from seed `q0 [6]` to the tcp pose
+    `target [>=6]` with the controller's DLS; `[6]`."""
+    return _solve(jnp.asarray(q0, jnp.float32), jnp.asarray(target, jnp.float32), iters)
 
 
-def solve_ik_multi(target: jax.Array, seeds: jax.Array, iters: int = 80) -> jax.Array:
+def pose_ik_multi(target: jax.Array, seeds: jax.Array, iters: int = 80) -> jax.Array:
     """Static IK from each of `seeds [S, 6]`; returns the `[6]` solution with the least error.
 
     Ties within 1 mm / 0.01 rad go to the solution farthest from the joint limits.
     """
-    sols = jax.vmap(lambda s: solve_ik(s, target, iters))(jnp.asarray(seeds, jnp.float32))
+    sols = jax.vmap(lambda s: pose_ik(s, target, iters))(jnp.asarray(seeds, jnp.float32))
     err = jax.vmap(lambda q: pose_error(q, target))(sols)
     cost = jnp.linalg.norm(err[:, :3], axis=1) + 0.1 * jnp.linalg.norm(err[:, 3:], axis=1)
     return _pick(sols, cost, -_limit_slack(sols))
@@ -158,7 +140,7 @@ def start_joints(traj: jax.Array, seeds: jax.Array, dt: float, iters: int = 80) 
     the carried joints and call this only for a trajectory that comes without them.
     """
     traj = jnp.asarray(traj, jnp.float32)
-    sols = jax.vmap(lambda s: solve_ik(s, traj[0, :6], iters))(jnp.asarray(seeds, jnp.float32))
+    sols = jax.vmap(lambda s: pose_ik(s, traj[0, :6], iters))(jnp.asarray(seeds, jnp.float32))
     paths = jax.vmap(lambda q0: track(q0, traj, dt))(sols)  # [S, T, 6]
     err = jax.vmap(jax.vmap(pose_error, in_axes=(0, 0)), in_axes=(0, None))(paths, traj[:, :6])
     cost = jnp.mean(
@@ -178,5 +160,5 @@ def start_mismatch(q0: jax.Array, row: jax.Array) -> tuple[jax.Array, jax.Array]
 
 def tcp_pose7(q: jax.Array) -> jax.Array:
     """`[6]` tcp pose (position, axis-angle) in the anchor frame for joints `q [6]`."""
-    pos, rot, _ = tcp_pose_and_jacobian(q)
+    pos, rot, _ = rm65.tcp_pose_and_jacobian(q)
     return jnp.concatenate([pos, matrix_to_axis_angle(rot)])

@@ -17,7 +17,8 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-from cia_jax.sim import hand, rm65
+from cia_jax.kinematics import rm65, rotations
+from cia_jax.sim import hand
 
 LINK_MASS = (1.862, 1.51, 1.653, 0.726, 0.671, 0.647, 0.104)  # base_link, link1..link6 (kg)
 ARM_KP = (600.0, 600.0, 500.0, 200.0, 200.0, 100.0)  # N m / rad
@@ -38,16 +39,6 @@ def _mat_to_quat(r: np.ndarray) -> str:
     return " ".join(f"{v:.12g}" for v in q)
 
 
-def _rot_x(a: float) -> np.ndarray:
-    c, s = np.cos(a), np.sin(a)
-    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
-
-
-def _rot_z(a: float) -> np.ndarray:
-    c, s = np.cos(a), np.sin(a)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-
-
 def _fmt(v) -> str:
     return " ".join(f"{float(x):.12g}" for x in v)
 
@@ -61,8 +52,8 @@ def dh_body_frames() -> list[tuple[np.ndarray, np.ndarray]]:
     """
     frames = []
     for i in range(6):
-        rx = _rot_x(rm65.DH_ALPHA[i])
-        rot = rx @ _rot_z(rm65.DH_OFFSET[i])
+        rx = rotations.rot_x(rm65.DH_ALPHA[i], np)
+        rot = rx @ rotations.rot_z(rm65.DH_OFFSET[i], np)
         pos = rx @ np.array([rm65.DH_A[i], 0.0, 0.0]) + rot @ np.array([0.0, 0.0, rm65.DH_D[i]])
         frames.append((pos, rot))
     return frames

@@ -21,9 +21,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from cia_jax.priors.kinematics import matrix_to_axis_angle
+from cia_jax.kinematics.rotations import matrix_to_axis_angle, rot_y, rot_z
 from cia_jax.sim import hand, scenes
-from cia_jax.sim.rm65 import rot_y, rot_z
 
 GRASP_LEAN = 0.3  # radians the grasping hand (fingers down, palm forward) leans forward
 WIPE_TILT = 0.35  # radians the wiping hand (fingers) points down from horizontal

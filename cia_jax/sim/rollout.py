@@ -28,10 +28,11 @@ import numpy as np
 from flax import struct
 from mujoco import mjx
 
+from cia_jax.kinematics import rm65
+from cia_jax.kinematics.rotations import matrix_to_axis_angle
 from cia_jax.priors.camera import PinholeCamera
 from cia_jax.priors.format import Priors
-from cia_jax.priors.kinematics import matrix_to_axis_angle
-from cia_jax.sim import camera, control, hand, model, randomize, rm65, scenes, success
+from cia_jax.sim import camera, control, hand, model, randomize, scenes, success
 
 N_CONTACT_C = 96  # MuJoCo C contacts are padded to this many rows for the shared observer
 

@@ -13,7 +13,8 @@ import numpy as np
 
 from cia_jax.adapt import feasible
 from cia_jax.hardware.sim_robot import SimRobot
-from cia_jax.sim import model, reference, rm65, scenes
+from cia_jax.kinematics import rm65
+from cia_jax.sim import model, reference, scenes
 
 STEPS = 24
 SUBSTEPS = 20

@@ -3,7 +3,7 @@ whole trajectory, and the planner, the rollouts and the simulated robot all use 
 
 The fixture is a real case: `G(v_init)` of trial 2 of the default grasp run
 (`tests/adapt/data/grasp_trial2_generated.json`). Its first pose is not exactly reachable, and
-the branch that fits it best (the old rule, `control.solve_ik_multi` on frame 0) ends pinned at
+the branch that fits it best (the old rule, `control.pose_ik_multi` on frame 0) ends pinned at
 the joint 2 and 3 limits, more than 15 cm off the generated path a few rows later, while
 another branch follows the rest of it exactly. Tracking errors are measured independently of
 the controller's own kinematics: the SDK-checked forward kinematics `rm65.tcp_pose_in_origin`
@@ -20,7 +20,8 @@ from scipy.spatial.transform import Rotation
 
 from cia_jax.adapt import feasible
 from cia_jax.hardware.sim_robot import SimRobot, _start_ik
-from cia_jax.sim import control, model, rm65, rollout, scenes
+from cia_jax.kinematics import rm65
+from cia_jax.sim import control, model, rollout, scenes
 from cia_jax.tasks import robot_command
 
 DT = 20 * model.TIMESTEP  # 80 ms rows, the default config's
@@ -52,7 +53,7 @@ def _mean_cost(q0) -> float:
 def test_start_branch_follows_the_trajectory_where_the_frame0_fit_does_not():
     seeds = rollout.ik_seeds()
     q_new = control.start_joints(jnp.asarray(GEN), seeds, DT)
-    q_old = control.solve_ik_multi(jnp.asarray(GEN[0, :6]), seeds)
+    q_old = control.pose_ik_multi(jnp.asarray(GEN[0, :6]), seeds)
     # The old rule's branch is pinned at joint limits and loses the path; the new one follows.
     old_pe, _ = _tracking_error(np.asarray(control.track(q_old, jnp.asarray(GEN), DT)), GEN)
     new_pe, _ = _tracking_error(np.asarray(control.track(q_new, jnp.asarray(GEN), DT)), GEN)
@@ -60,7 +61,7 @@ def test_start_branch_follows_the_trajectory_where_the_frame0_fit_does_not():
     assert np.median(new_pe) < 0.005 and new_pe[8:].max() < 0.05, (np.median(new_pe), new_pe.max())
     # Among every seed's solution of frame 0, the choice has the least mean tracking cost
     # (within the 1 mm tie band), measured with the independent kinematics.
-    sols = np.asarray(jax.vmap(lambda s: control.solve_ik(s, jnp.asarray(GEN[0, :6]), 80))(seeds))
+    sols = np.asarray(jax.vmap(lambda s: control.pose_ik(s, jnp.asarray(GEN[0, :6]), 80))(seeds))
     costs = np.asarray([_mean_cost(s) for s in sols])
     assert _mean_cost(q_new) <= costs.min() + 1.5e-3, (_mean_cost(q_new), costs.min())
 

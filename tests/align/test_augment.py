@@ -10,6 +10,7 @@ import numpy as np
 
 from cia_jax.align import augment
 from cia_jax.align.augment import HindsightConfig
+from cia_jax.kinematics import rotations
 from cia_jax.priors import kinematics as kin
 from cia_jax.priors.format import pad_priors
 from tests.align.align_fixtures import A_TRUE
@@ -38,7 +39,10 @@ def test_body_noise_goes_through_the_chain(videos):
         v.global_orient, out.body_pose, kin.rest_offsets()
     )
     np.testing.assert_allclose(out.wrist_pos, pos, atol=1e-5)
-    r_out, r_ref = kin.axis_angle_to_matrix(out.wrist_rot), kin.axis_angle_to_matrix(rot)
+    r_out, r_ref = (
+        rotations.axis_angle_to_matrix(out.wrist_rot),
+        rotations.axis_angle_to_matrix(rot),
+    )
     np.testing.assert_allclose(r_out, r_ref, atol=1e-4)
     shift = np.linalg.norm(np.asarray(out.wrist_pos - v.wrist_pos), axis=1)
     assert 0.01 < shift.mean() < 0.3  # centimetres to decimetres: a missed interaction

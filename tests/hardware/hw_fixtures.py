@@ -4,8 +4,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from cia_jax.hardware import safety
-from cia_jax.hardware.realman import _matrix_to_rotvec, _rotvec_to_matrix
-from cia_jax.sim import rm65
+from cia_jax.kinematics import rm65, rotations
 
 STEPS = 8  # one trajectory length everywhere, so the IK compiles once per test session
 
@@ -21,7 +20,7 @@ def safe_traj(steps=STEPS, dx=0.012, close_at=4):
     p, r = start_pose()
     traj = np.zeros((steps, 7))
     traj[:, :3] = p + np.linspace(0.0, dx, steps)[:, None] * np.array([1.0, 0.0, 0.0])
-    traj[:, 3:6] = _matrix_to_rotvec(r)
+    traj[:, 3:6] = rotations.matrix_to_axis_angle(r, np)
     traj[close_at:, 6] = 1.0
     return traj
 
@@ -33,5 +32,7 @@ def spin_traj(step_deg, steps=STEPS):
     traj[:, :3] = p
     for i in range(steps):
         a = np.deg2rad(step_deg) * i
-        traj[i, 3:6] = _matrix_to_rotvec(r @ _rotvec_to_matrix(np.array([0.0, 0.0, a])))
+        traj[i, 3:6] = rotations.matrix_to_axis_angle(
+            r @ rotations.axis_angle_to_matrix(np.array([0.0, 0.0, a]), np), np
+        )
     return traj

@@ -21,13 +21,13 @@ from cia_jax.hardware.realman import (
     HAND_CLOSED,
     HAND_OPEN,
     RealmanRM65,
-    _matrix_to_rotvec,
     anchor_to_flange_pose,
     flange_pose_to_anchor,
     resample,
 )
+from cia_jax.kinematics import rm65, rotations
 from cia_jax.priors.format import REQUIRED, validate_arrays
-from cia_jax.sim import control, rm65, rollout
+from cia_jax.sim import control, rollout
 from tests.hardware.hw_fixtures import STEPS, safe_traj, spin_traj
 
 pytest.importorskip("Robotic_Arm.rm_robot_interface")
@@ -219,10 +219,12 @@ def test_frame_conversions_round_trip_and_match_fk():
         q = np.asarray(safety.DEFAULT_START_Q) + rng.uniform(-1.0, 1.0, 6)
         p_tcp, r_tcp = rm65.tcp_pose_in_origin(jnp.asarray(q, jnp.float32))
         p_fl, r_fl = rm65.flange_pose(jnp.asarray(q, jnp.float32))
-        pose = anchor_to_flange_pose(np.asarray(p_tcp, float), _matrix_to_rotvec(np.asarray(r_tcp)))
+        pose = anchor_to_flange_pose(
+            np.asarray(p_tcp, float), rotations.matrix_to_axis_angle(np.asarray(r_tcp), np)
+        )
         np.testing.assert_allclose(pose[:3], np.asarray(p_fl), atol=1e-5)
         # float32 FK in, float64 conversion: rotations agree to float32 round-off (~1e-4).
-        r_pose = np.asarray(rm65.euler_xyz_to_matrix(jnp.asarray(pose[3:], jnp.float32)))
+        r_pose = np.asarray(rotations.euler_xyz_to_matrix(jnp.asarray(pose[3:], jnp.float32)))
         np.testing.assert_allclose(r_pose, np.asarray(r_fl), atol=3e-4)
         back_p, back_r = flange_pose_to_anchor(pose)
         np.testing.assert_allclose(back_p, np.asarray(p_tcp), atol=1e-6)
@@ -267,7 +269,7 @@ def test_approach_goes_to_the_branch_that_can_follow_the_trajectory():
     dt = 0.08
     plan = np.asarray(feasible.feasible_plans(gen[None], dt)[0])
     # The old rule's start: the frame-0 IK over the fixed seeds, ties to joint-limit slack.
-    stand = np.asarray(control.solve_ik_multi(jnp.asarray(plan[0, :6]), rollout.ik_seeds()))
+    stand = np.asarray(control.pose_ik_multi(jnp.asarray(plan[0, :6]), rollout.ik_seeds()))
     stream = resample(plan, dt, 0.02)
     cfg = safety.SafetyConfig(start_q=tuple(map(float, stand)))
     naive = safety.check_trajectory(stream, cfg)
@@ -295,7 +297,11 @@ def test_recorded_priors_through_the_calibrated_recording_camera():
     poses = []
     for q in qs:
         p, r = rm65.tcp_pose_in_origin(jnp.asarray(q, jnp.float32))
-        poses.append(anchor_to_flange_pose(np.asarray(p, float), _matrix_to_rotvec(np.asarray(r))))
+        poses.append(
+            anchor_to_flange_pose(
+                np.asarray(p, float), rotations.matrix_to_axis_angle(np.asarray(r), np)
+            )
+        )
     poses, contact = np.stack(poses), np.zeros(3)
     eye = np.array([1.9, 0.2, 1.0])
     fwd = (np.asarray(lay.target) - eye) / np.linalg.norm(np.asarray(lay.target) - eye)

@@ -8,9 +8,8 @@ import numpy as np
 import pytest
 
 from cia_jax.hardware import safety
-from cia_jax.hardware.realman import _euler_to_matrix, _matrix_to_rotvec
 from cia_jax.hardware.safety import SafetyConfig, check_trajectory
-from cia_jax.sim import rm65
+from cia_jax.kinematics import rm65, rotations
 from cia_jax.tasks import LAYOUT_RANGES
 from tests.hardware.hw_fixtures import STEPS, safe_traj, spin_traj
 
@@ -105,8 +104,8 @@ def test_ik_matches_realman_algo_forward_kinematics():
     for q in q_true:
         p, r = rm65.tcp_pose_in_origin(jnp.asarray(q, jnp.float32))
         pos.append(np.asarray(p))
-        rotvec.append(_matrix_to_rotvec(np.asarray(r, float)))
-    q, pe, re = safety.solve_ik(
+        rotvec.append(rotations.matrix_to_axis_angle(np.asarray(r, float), np))
+    q, pe, re = safety.trajectory_ik(
         jnp.asarray(np.array(pos), jnp.float32), jnp.asarray(np.array(rotvec), jnp.float32),
         jnp.asarray(q_true[0] + 0.05, jnp.float32), LIMIT, 150, 30, jnp.float32(0.03),
     )  # fmt: skip
@@ -114,7 +113,7 @@ def test_ik_matches_realman_algo_forward_kinematics():
     b, t = np.asarray(rm65.BASE_ROT_IN_ORIGIN), np.asarray(rm65.TCP_IN_FLANGE)
     for qi, p_target in zip(np.asarray(q, float), pos, strict=True):
         flange = np.asarray(algo.rm_algo_forward_kinematics(np.rad2deg(qi).tolist(), 1), float)
-        tcp_base = flange[:3] + _euler_to_matrix(flange[3:]) @ t
+        tcp_base = flange[:3] + rotations.euler_xyz_to_matrix(flange[3:], np) @ t
         tcp_anchor = np.asarray(rm65.BASE_POS_IN_ORIGIN) + b @ tcp_base
         np.testing.assert_allclose(tcp_anchor, p_target, atol=2e-4)
 
@@ -123,21 +122,21 @@ def test_batch_matches_single_and_compiles_once(traj):
     cfg = SafetyConfig()
     trajs = np.stack([traj, safe_traj(dx=-0.01), safe_traj(dx=0.02)])
     args = (jnp.asarray(cfg.start_q, jnp.float32), LIMIT, 150, 12, jnp.float32(0.03))
-    qb, peb, reb = safety.solve_ik_batch(
+    qb, peb, reb = safety.trajectory_ik_batch(
         jnp.asarray(trajs[..., :3], jnp.float32), jnp.asarray(trajs[..., 3:6], jnp.float32), *args
     )
     for i in range(3):
-        q, pe, re = safety.solve_ik(
+        q, pe, re = safety.trajectory_ik(
             jnp.asarray(trajs[i, :, :3], jnp.float32),
             jnp.asarray(trajs[i, :, 3:6], jnp.float32),
             *args,
         )
         np.testing.assert_allclose(np.asarray(qb[i]), np.asarray(q), atol=1e-4)
-    n_single, n_batch = safety.solve_ik._cache_size(), safety.solve_ik_batch._cache_size()
+    n_single, n_batch = safety.trajectory_ik._cache_size(), safety.trajectory_ik_batch._cache_size()
     check_trajectory(safe_traj(dx=0.005), dataclasses.replace(cfg, dt=0.05))  # new values only
     jax.block_until_ready(
-        safety.solve_ik_batch(jnp.asarray(trajs[..., :3] + 0.001, jnp.float32),
+        safety.trajectory_ik_batch(jnp.asarray(trajs[..., :3] + 0.001, jnp.float32),
                               jnp.asarray(trajs[..., 3:6], jnp.float32), *args)
     )  # fmt: skip
-    assert safety.solve_ik._cache_size() == n_single
-    assert safety.solve_ik_batch._cache_size() == n_batch
+    assert safety.trajectory_ik._cache_size() == n_single
+    assert safety.trajectory_ik_batch._cache_size() == n_batch

@@ -76,20 +76,6 @@ def test_retarget_invariant_to_global_orientation_and_camera():
         np.testing.assert_allclose(np.asarray(p), first, atol=2e-5)
 
 
-def test_axis_angle_roundtrip_including_near_pi():
-    rng = np.random.default_rng(2)
-    aa = rng.normal(size=(200, 3))
-    aa /= np.linalg.norm(aa, axis=1, keepdims=True)
-    aa *= rng.uniform(0, np.pi - 1e-3, (200, 1))
-    aa[0] = 0.0
-    m = np.asarray(kin.axis_angle_to_matrix(jnp.asarray(aa, jnp.float32)))
-    np.testing.assert_allclose(m, Rotation.from_rotvec(aa).as_matrix(), atol=2e-6)
-    back = np.asarray(kin.matrix_to_axis_angle(jnp.asarray(m)))
-    np.testing.assert_allclose(Rotation.from_rotvec(back).as_matrix(), m, atol=2e-5)
-    g = jax.grad(lambda x: kin.axis_angle_to_matrix(x).sum())(jnp.zeros(3))
-    assert np.all(np.isfinite(np.asarray(g)))
-
-
 def test_projection_matches_pinhole():
     rng = np.random.default_rng(3)
     pts = rng.uniform([-1, -1, 1], [1, 1, 4], (50, 3))

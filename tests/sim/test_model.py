@@ -1,4 +1,5 @@
-"""RM65 kinematics against Realman's own SDK (`Algo`), and the generated MJCF against both."""
+"""The generated MJCF against Realman's own SDK (`Algo`), its masses, limits and couplings, and the
+Cartesian controller's step (the DH chain itself: tests/kinematics/test_rm65.py)."""
 
 import jax
 import jax.numpy as jnp
@@ -7,7 +8,8 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from cia_jax.sim import control, hand, model, rm65, scenes
+from cia_jax.kinematics import rm65, rotations
+from cia_jax.sim import control, hand, model, scenes
 
 Algo = pytest.importorskip("Robotic_Arm.rm_robot_interface")
 
@@ -30,21 +32,15 @@ def sdk_poses(configs):
     out = []
     for q in configs:
         pose = algo.rm_algo_forward_kinematics(list(np.rad2deg(q)), flag=1)
-        r = np.asarray(rm65.euler_xyz_to_matrix(jnp.asarray(pose[3:6], jnp.float32)), np.float64)
+        r = np.asarray(
+            rotations.euler_xyz_to_matrix(jnp.asarray(pose[3:6], jnp.float32)), np.float64
+        )
         out.append((np.asarray(pose[:3]), r))
     return out
 
 
 def _rot_angle(a, b):
     return np.linalg.norm(Rotation.from_matrix(a @ b.T).as_rotvec())
-
-
-def test_flange_pose_matches_sdk(configs, sdk_poses):
-    fk = jax.jit(rm65.flange_pose)
-    for q, (p_ref, r_ref) in zip(configs, sdk_poses, strict=True):
-        p, r = fk(jnp.asarray(q, jnp.float32))
-        assert np.linalg.norm(np.asarray(p) - p_ref) < TOL_POS
-        assert _rot_angle(np.asarray(r, np.float64), r_ref) < TOL_ROT
 
 
 def test_mjcf_flange_site_matches_sdk(configs, sdk_poses):
@@ -61,17 +57,6 @@ def test_mjcf_flange_site_matches_sdk(configs, sdk_poses):
         errs_p.append(np.linalg.norm(p - p_ref))
         errs_r.append(_rot_angle(r, r_ref))
     assert max(errs_p) < TOL_POS and max(errs_r) < TOL_ROT, (max(errs_p), max(errs_r))
-
-
-def test_tcp_site_matches_anchor_frame_fk(configs):
-    m = scenes.mj_model("grasp")
-    d = mujoco.MjData(m)
-    for q in configs[:50]:
-        d.qpos[:6] = q
-        mujoco.mj_kinematics(m, d)
-        p, r = rm65.tcp_pose_in_origin(jnp.asarray(q, jnp.float32))
-        np.testing.assert_allclose(d.site_xpos[m.site("tcp").id], p, atol=1e-5)
-        np.testing.assert_allclose(d.site_xmat[m.site("tcp").id].reshape(3, 3), r, atol=1e-5)
 
 
 def test_model_masses_limits_and_coupling():
@@ -114,14 +99,6 @@ def test_coupled_fingers_follow_ratios_in_mujoco_c():
     for n, *_, ratio in hand.FINGERS:
         assert qp(f"{n}_prox") > 1.2
         assert qp(f"{n}_dist") == pytest.approx(ratio * qp(f"{n}_prox"), abs=0.02)
-
-
-def test_jacobian_matches_finite_differences(configs):
-    for q in configs[:10]:
-        q = jnp.asarray(q, jnp.float32)
-        _, _, jac = control.tcp_pose_and_jacobian(q)
-        jp = jax.jacfwd(lambda x: control.tcp_pose_and_jacobian(x)[0])(q)
-        np.testing.assert_allclose(jac[:3], jp, atol=1e-5)
 
 
 def test_ik_step_tracks_pose_within_speed_and_position_limits():
