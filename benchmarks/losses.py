@@ -1,4 +1,6 @@
-"""Benchmark of the alignment losses: JAX (`cia_jax.align.losses`) vs PyTorch vs numpy.
+"""Benchmark of the alignment losses: JAX (`cia_jax.align.losses`) vs PyTorch vs numpy
+(over 400 lines because the correctness checks, the four timed back ends and the GPU grid
+share one interleaved round loop and one results record).
 
 For every loss (`tcc`, `hic`, `monotonic`, `total`), mode (`fwd`: per-pair losses;
 `fwd+bwd`: the summed loss and its gradients with respect to every input embedding), batch

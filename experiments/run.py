@@ -201,8 +201,8 @@ def main(argv: list[str] | None = None) -> int:
         flush=True,
     )
     from cia_jax.adapt.log import LogError
+    from cia_jax.checkpoint import CheckpointError
     from cia_jax.hardware.base import ControllerUnavailable, SafetyError
-    from cia_jax.parallel.checkpoint import CheckpointError
     from experiments import pipeline
 
     try:

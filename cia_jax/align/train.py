@@ -28,11 +28,10 @@ import optax
 import orbax.checkpoint as ocp
 from flax import struct
 
-from cia_jax import fault
+from cia_jax import checkpoint, fault
 from cia_jax.align import augment, losses, metrics, peers
 from cia_jax.align.augment import HindsightConfig
 from cia_jax.align.model import IAAConfig, embed, embed_frames, init_params
-from cia_jax.parallel import checkpoint
 from cia_jax.priors.format import Priors, pad_batch
 
 

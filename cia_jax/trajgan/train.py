@@ -28,8 +28,7 @@ import optax
 import orbax.checkpoint as ocp
 from flax import struct
 
-from cia_jax import fault
-from cia_jax.parallel import checkpoint
+from cia_jax import checkpoint, fault
 from cia_jax.trajgan.contact import contact_point
 from cia_jax.trajgan.data import Normalizer, fit_normalizer
 from cia_jax.trajgan.model import (

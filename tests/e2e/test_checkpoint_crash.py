@@ -1,11 +1,11 @@
-"""Checkpoints after a crash (`cia_jax.parallel.checkpoint.restore_newest`): a save killed
+"""Checkpoints after a crash (`cia_jax.checkpoint.restore_newest`): a save killed
 half-way (orbax's uncommitted temporary folder) is never listed, and a committed step damaged
 later (a truncated file) is reported, moved aside and skipped for the next older one."""
 
 import jax.numpy as jnp
 import numpy as np
 
-from cia_jax.parallel import checkpoint
+from cia_jax import checkpoint
 
 
 def _tree(x):

@@ -42,8 +42,9 @@ if os.environ.get("JAX_COMPILATION_CACHE_DIR"):
     jax.config.update("jax_compilation_cache_dir", os.environ["JAX_COMPILATION_CACHE_DIR"])
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
 
+from cia_jax import checkpoint  # noqa: E402
 from cia_jax.adapt.tscem import TSCEM  # noqa: E402
-from cia_jax.parallel import checkpoint, data_parallel, mesh  # noqa: E402
+from cia_jax.parallel import data_parallel, mesh  # noqa: E402
 from cia_jax.parallel import tscem as ptscem  # noqa: E402
 
 # Float tolerances of "equals the single-device result" (float32, summation order differs):
