@@ -57,8 +57,6 @@ PAPER_TABLE_I = {
 }  # fmt: skip
 LABELS = {"bc": "BC", "cql_cls": "CQL-CLS", "cql_casa": "CQL-CASA", "cql_ours": "CQL-ours",
           "no_iteration": "CIA-w/o-Iter", "iteration_1": "CIA-w/-1Iter", "iteration_2": "CIA-w/-2Iter"}  # fmt: skip
-COLUMN = {"grasp": "Grasp", "open_drawer": "Open Drawer", "open_fridge": "Open Refrig.", "wipe": "Wipe",
-          "close_drawer": "Close Drawer", "close_fridge": "Close Refrig."}  # fmt: skip
 BASELINES = ("bc", "cql_cls", "cql_casa", "cql_ours")
 SOURCES = {"cql_cls": "cls", "cql_casa": "casa", "cql_ours": "iaa"}
 
@@ -451,7 +449,7 @@ def write_table(path: Path, title: str, methods: list[str], labels: dict, ours: 
     tmp.write_text(json.dumps(out, indent=1))
     os.replace(tmp, path.with_suffix(".json"))
     md = [f"# {title}", "", "Success rate in simulation (paper's real-robot number in parentheses).", "",
-          "| Method | " + " | ".join(COLUMN[t] for t in tasks) + " |", "|---" * (len(tasks) + 1) + "|"]  # fmt: skip
+          "| Method | " + " | ".join(TASKS[t].label for t in tasks) + " |", "|---" * (len(tasks) + 1) + "|"]  # fmt: skip
     for m in methods:
         cells = []
         for t in tasks:
@@ -479,7 +477,7 @@ def write_table(path: Path, title: str, methods: list[str], labels: dict, ours: 
             color="#bbb",
         )
         ax.set_xticks(x, [labels[m] for m in methods], rotation=60, ha="right", fontsize=7)
-        ax.set(ylim=(0, 1), title=f"{COLUMN[t]} ({trials[t]} trials)")
+        ax.set(ylim=(0, 1), title=f"{TASKS[t].label} ({trials[t]} trials)")
     axes[0][0].set_ylabel("success rate")
     axes[0][0].legend(fontsize=7)
     fig.suptitle(title, fontsize=9)

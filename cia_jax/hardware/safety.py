@@ -5,8 +5,8 @@ position (metres), tcp rotation as axis-angle (radians), gripper command in [0, 
 `dt` seconds apart. Before anything moves, `check_trajectory` verifies, in order:
 
 1. shape `[steps >= 2, 7]` and finite values;
-2. tcp inside the workspace box (default: the task layouts of `cia_jax.tasks` plus their
-   motions, with a margin);
+2. tcp inside the workspace box (default: the registered tasks' layouts and motions,
+   `cia_jax.tasks`, with a margin);
 3. gripper within [0, 1];
 4. success confidence (Eq. confidence) at or above the threshold (0.99), when given;
 5. IK feasibility within joint limits: damped least squares on `rm65.tcp_pose_in_origin`,
@@ -34,7 +34,7 @@ import numpy as np
 from cia_jax.hardware.base import SafetyReport
 from cia_jax.priors.kinematics import axis_angle_to_matrix
 from cia_jax.sim import control, rm65, rollout
-from cia_jax.tasks import LAYOUT_RANGES
+from cia_jax.tasks import TASKS
 
 DEG = np.pi / 180.0
 # Start joints (radians): the IK solution for the pose where the synthetic human demonstrations
@@ -45,9 +45,9 @@ DEFAULT_START_Q = (-1.705, -0.683, -1.791, -1.634, 1.635, 0.661)
 def default_workspace(margin: float = 0.10) -> tuple[tuple[float, ...], tuple[float, ...]]:
     """Axis-aligned tcp box `(low [3], high [3])` in the anchor frame, metres.
 
-    The union over tasks of where the hand must go (contact targets, the grasp lift, drawer
-    travel in both directions, the fridge handle's arc about its hinge, the wiping stroke),
-    grown by `margin` on every side.
+    The union over the registered tasks of where the hand must go (`Task.workspace`: contact
+    targets, the grasp lift, drawer travel in both directions, the fridge handle's arc about
+    its hinge, the wiping stroke), grown by `margin` on every side.
     """
     lo, hi = np.full(3, np.inf), np.full(3, -np.inf)
 
@@ -56,24 +56,8 @@ def default_workspace(margin: float = 0.10) -> tuple[tuple[float, ...], tuple[fl
             lo[axis] = min(lo[axis], rng[0])
             hi[axis] = max(hi[axis], rng[1])
 
-    for task, r in LAYOUT_RANGES.items():
-        if task == "grasp":
-            top = r["table_z"][1] + 2 * r["object_half"][1] + r["lift"][1]
-            add(r["object_x"], r["object_y"], (r["table_z"][0], top))
-        elif task in ("open_drawer", "close_drawer"):
-            sign = -1.0 if task == "open_drawer" else 1.0
-            x = (r["handle_x"][0], r["handle_x"][1])
-            moved = tuple(v + sign * r["travel"][1] for v in x)
-            add((min(x + moved), max(x + moved)), r["handle_y"], r["handle_z"])
-        elif task in ("open_fridge", "close_fridge"):
-            w, a = r["door_width"][1], r["angle"][1]
-            # Handle on a circle of radius w about the hinge at (x, y - w): x - w sin(a) at most.
-            x = (r["handle_x"][0] - w * np.sin(a), r["handle_x"][1])
-            y = (r["handle_y"][0] - w * (1.0 - np.cos(a)), r["handle_y"][1])
-            add(x, y, r["handle_z"])
-        elif task == "wipe":
-            s = r["stroke"][1]
-            add(r["board_x"], (r["board_y"][0] - s, r["board_y"][1] + s), (r["table_z"][0], 0.1))
+    for task in TASKS.values():
+        add(*task.workspace())
     return tuple(float(v) for v in lo - margin), tuple(float(v) for v in hi + margin)
 
 

@@ -28,6 +28,7 @@ from cia_jax.priors.camera import sample_camera
 from cia_jax.priors.format import Priors, priors_from_arrays
 from cia_jax.priors.smoothing import smooth_priors_arrays
 from cia_jax.sim.rm65 import rot_z
+from cia_jax.tasks import N_MARKS
 
 TASKS = task_defs.TASKS
 FPS = 30.0
@@ -36,19 +37,11 @@ N_PHASES = 4  # 0 approach, 1 reach and close, 2 manipulate, 3 retreat / hold
 _IK_JOINTS = np.array([3, 6, 9, 14, 17, 19, 21])  # spine1-3, r_collar, r_shoulder, r_elbow, r_wrist
 _KEYPOINT_ORDER = np.array([21] + [j for j in range(22) if j != 21])  # index 0 = right wrist
 EXTRA_KEYS = ("target", "contact_point")
-N_MARKS = 8  # = cia_jax.sim.scenes.N_MARKS
 
 
 def _u(key, lo_hi, shape=()):
     lo, hi = lo_hi
     return jax.random.uniform(key, shape, minval=lo, maxval=hi)
-
-
-def _box_corners(center, half):
-    signs = jnp.array(
-        [[sx, sy, sz] for sx in (-1, 1) for sy in (-1, 1) for sz in (-1, 1)], jnp.float32
-    )
-    return center + signs * half
 
 
 CHUNK = 16  # videos rendered per compiled call
@@ -58,9 +51,8 @@ N_WARP = 6  # time-warp segments
 
 def _plan(task: str, key: jax.Array) -> dict:
     """Task plan of one demonstration: a layout drawn as the robot's scenes are, then the plan."""
-    from cia_jax.sim import scenes
-
-    return plan_from_layout(task, scenes.sample_layout(task, key), jax.random.fold_in(key, 7))
+    lay = task_defs.get(task).sample_layout(key)
+    return plan_from_layout(task, lay, jax.random.fold_in(key, 7))
 
 
 def contact_tcp(task: str, layout) -> jax.Array:
@@ -77,62 +69,23 @@ def contact_tcp(task: str, layout) -> jax.Array:
 
 
 def plan_from_layout(task: str, lay, key: jax.Array | None) -> dict:
-    """Task plan in the anchor frame for a scene layout (`cia_jax.sim.scenes.Layout`).
+    """Task plan in the anchor frame for a scene layout (`cia_jax.tasks.Layout`).
 
     The demonstrator's hand performs the task-shaped motion (approach, contact, manipulate,
-    retreat) that a hand of the robot hand's geometry needs in this layout: the scripted
-    motion of `cia_jax.sim.reference` (tool x = palm normal, z = fingers), sampled at
-    `REF_SAMPLES` points of normalised time. Human timing (warps, pauses), the approach from
-    the rest pose, embodiment, viewpoint and noise are added by `_render`. Contact is the
-    closed hand, or for wiping the fingertips on the board.
+    retreat) that a hand of the robot hand's geometry needs in this layout: the task's scripted
+    motion (`Task.reference`; tool x = palm normal, z = fingers), sampled at `REF_SAMPLES`
+    points of normalised time, with the object moving as `Task.demo_object` says. Human timing
+    (warps, pauses), the approach from the rest pose, embodiment, viewpoint and noise are added
+    by `_render`. Contact is `Task.demo_contact`: the closed hand, or for wiping the fingertips
+    on the board.
     """
-    from cia_jax.sim import reference, scenes
-
+    t = task_defs.get(task)
     k = jax.random.split(jax.random.PRNGKey(0) if key is None else key, 6)
-    ref = reference.reference_trajectory(task, lay, REF_SAMPLES)
+    ref = t.reference(lay, REF_SAMPLES)
     # demonstrator imprecision (none when planning for a robot: key None)
     slop = jnp.zeros(3) if key is None else jax.random.normal(k[0], (3,)) * 0.003
     ref = ref.at[:, :3].add(slop)
-    if task == "wipe":
-        z = ref[:, 2]
-        contact = (z < z.min() + 0.008).astype(jnp.float32)
-    else:
-        contact = (ref[:, 6] > 0.5).astype(jnp.float32)
-    z3 = jnp.zeros(3)
-    plan = dict(ref=ref, ref_contact=contact, target=lay.target, hinge=jnp.array(0.0), hinge_pos=z3,
-                angles=jnp.zeros(2), attach=jnp.zeros(3), marks=jnp.zeros((N_MARKS, 3)), wipe=jnp.array(0.0))  # fmt: skip
-    if task == "grasp":
-        plan.update(attach=jnp.ones(3), corners=_box_corners(lay.target, lay.half))
-    elif task in ("open_drawer", "close_drawer"):
-        face = _box_corners(
-            lay.target + jnp.array([scenes.HANDLE_STANDOFF, 0.0, 0.0]),
-            jnp.array([0.005, 0.15, 0.07]),
-        )
-        plan.update(attach=jnp.array([1.0, 0.0, 0.0]), corners=face)
-    elif task in ("open_fridge", "close_fridge"):
-        closed = scenes.closed_handle_pos(task, lay)
-        a0 = lay.angle if task == "close_fridge" else jnp.float32(0.0)
-        a1 = jnp.float32(0.0) if task == "close_fridge" else lay.angle
-        hinge = closed + jnp.stack([scenes.HANDLE_STANDOFF, -lay.door_width, 0.0])
-        door = jnp.array(
-            [[dx, dy, dz] for dx in (0.0, 0.03) for dy in (0.0, 1.0) for dz in (-1.0, 1.0)]
-        )
-        door = (
-            hinge
-            + door * jnp.stack([1.0, lay.door_width + 0.03, 0.3])
-            + jnp.stack([0.0, 0.0, closed[2] - hinge[2]])
-        )
-        door = jax.vmap(lambda c: hinge + rot_z(a0) @ (c - hinge))(door)
-        plan.update(hinge=jnp.array(1.0), hinge_pos=hinge, angles=jnp.stack([a0, a1]), corners=door)
-    elif task == "wipe":
-        marks = jnp.concatenate([lay.marks, jnp.full((N_MARKS, 1), lay.target[2])], axis=1)
-        plan.update(
-            marks=marks,
-            wipe=jnp.array(1.0),
-            corners=_box_corners(lay.target, jnp.asarray(scenes.BOARD_HALF)),
-        )
-    else:
-        raise ValueError(f"unknown task '{task}'; valid tasks: {', '.join(TASKS)}")
+    plan = dict(ref=ref, ref_contact=t.demo_contact(ref), target=lay.target, **t.demo_object(lay))
     hr = task_defs.HOME_RANGES
     plan["home"] = jnp.array([_u(k[1], hr["x"]), _u(k[2], hr["y"]), _u(k[3], hr["z"])])
     plan["home_rot"] = kin.axis_angle_to_matrix(
@@ -379,7 +332,7 @@ def generate_arrays(task: str, n: int, seed: int) -> list[dict]:
 
 def video_on_layout(task: str, layout, key: jax.Array) -> Priors:
     """One validated, unpadded demonstration of `task` performed in a given scene `layout`
-    (`cia_jax.sim.scenes.Layout`), with the demonstrator's timing, body, camera and noise
+    (`cia_jax.tasks.Layout`), with the demonstrator's timing, body, camera and noise
     drawn from `key`: a human replay a robot can execute in that very scene."""
     k_plan, k_render = jax.random.split(key)
     out = jax.device_get(_render(plan_from_layout(task, layout, k_plan), k_render))

@@ -17,16 +17,13 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-PALM_HALF = (0.014, 0.038, 0.045)  # box half-sizes (x normal, y width, z length)
-PALM_CENTER_Z = 0.095  # palm box centre on the flange z axis; TCP (0.10) lies inside it
-FINGER_BASE_Z = 0.14
-# name, lateral offset y, proximal length, distal length, radius, distal coupling ratio
-FINGERS = (
-    ("index", 0.0255, 0.040, 0.032, 0.0080, 1.13),
-    ("middle", 0.0085, 0.044, 0.034, 0.0082, 1.13),
-    ("ring", -0.0085, 0.040, 0.032, 0.0080, 1.08),
-    ("pinky", -0.0255, 0.034, 0.028, 0.0075, 1.15),
+from cia_jax.tasks.motion import (  # the dimensions the tasks' scripted motions assume
+    FINGER_BASE_Z,
+    FINGERS,  # name, lateral offset y, proximal length, distal length, radius, coupling ratio
+    PALM_HALF,  # box half-sizes (x normal, y width, z length)
 )
+
+PALM_CENTER_Z = 0.095  # palm box centre on the flange z axis; TCP (0.10) lies inside it
 THUMB_BASE = (0.018, 0.026, 0.050)
 THUMB_LENGTHS = (0.030, 0.025, 0.022)  # proximal, middle, distal
 THUMB_RADIUS = 0.009

@@ -17,6 +17,7 @@ import mujoco
 import numpy as np
 
 from cia_jax.sim import reference, rollout, scenes
+from cia_jax.tasks import TASKS
 
 
 def render_scene(task: str, seed: int = 0, frame: float = 0.55, steps: int = 100) -> np.ndarray:
@@ -43,7 +44,7 @@ def main(out_dir: str = "docs/img") -> None:
     import matplotlib.pyplot as plt
 
     Path(out_dir).mkdir(parents=True, exist_ok=True)
-    for task in scenes.TASKS:
+    for task in TASKS:
         path = os.path.join(out_dir, f"scene_{task}.png")
         plt.imsave(path, render_scene(task))
         print(path)

@@ -17,7 +17,6 @@ test. Control period = `substeps * model.TIMESTEP` seconds.
 
 from __future__ import annotations
 
-import functools
 import os
 
 import jax
@@ -28,6 +27,7 @@ import numpy as np
 from flax import struct
 from mujoco import mjx
 
+from cia_jax import tasks
 from cia_jax.priors.camera import PinholeCamera
 from cia_jax.priors.format import Priors
 from cia_jax.priors.kinematics import matrix_to_axis_angle
@@ -105,17 +105,8 @@ def view_c(m: mujoco.MjModel, d: mujoco.MjData) -> StateView:
 
 
 def _box_corners(task: str, geom_size: jax.Array, layout: scenes.Layout, v: StateView):
-    """`[8, 3]` corners of the task object's bounding box, anchor frame."""
-    i = scenes.ids(task)
-    if task == "grasp":
-        gid = jnp.asarray(i["obj_geoms"])[layout.shape]
-        s = geom_size[gid]
-        ext = jnp.stack([s, jnp.stack([s[0]] * 3), jnp.stack([s[0], s[0], s[0] + s[1]])])
-        ext = ext[layout.shape]
-    else:  # drawer front, door panel, board
-        key = {"open_drawer": "front", "close_drawer": "front", "wipe": None}.get(task, "panel")
-        gid = int(i["obj_geoms"][0]) if key is None else i[key]
-        ext = geom_size[gid]
+    """`[8, 3]` corners of the task object's bounding box (`Task.box_geom`), anchor frame."""
+    gid, ext = tasks.get(task).box_geom(scenes.ids(task), geom_size, layout)
     signs = jnp.asarray(np.array(np.meshgrid([-1, 1], [-1, 1], [-1, 1])).reshape(3, -1).T)
     return v.geom_xpos[gid] + (signs * ext) @ v.geom_xmat[gid].T
 
@@ -125,23 +116,23 @@ def observe(task, geom_size, layout, v: StateView, qpos0, erased, cam: PinholeCa
     returns `(obs dict, erased)`."""
     i = scenes.ids(task)
     ng = v.geom_xpos.shape[0]
-    is_hand = jnp.zeros(ng, bool).at[i["hand_geoms"]].set(True)
-    is_obj = jnp.zeros(ng, bool).at[i["obj_geoms"]].set(True)
+    is_hand = jnp.zeros(ng, bool).at[i.hand_geoms].set(True)
+    is_obj = jnp.zeros(ng, bool).at[i.obj.geoms].set(True)
     g0, g1 = v.con_geom[:, 0], v.con_geom[:, 1]
     touch = v.con_dist < 0.0
     ho = touch & ((is_hand[g0] & is_obj[g1]) | (is_hand[g1] & is_obj[g0]))
     erased = success.erase_marks(task, erased, layout.marks, v.con_pos, ho)
-    tcp = v.site_xpos[i["tcp"]]
+    tcp = v.site_xpos[i.tcp]
     obs = dict(
         tcp=tcp,
-        rot=matrix_to_axis_angle(v.site_xmat[i["tcp"]]),
+        rot=matrix_to_axis_angle(v.site_xmat[i.tcp]),
         kp=camera.project(tcp, cam)[None, :],
         contact=ho.any().astype(jnp.float32),
         box=camera.box_of(_box_corners(task, geom_size, layout, v), cam),
         progress=success.progress(task, v.qpos, qpos0, erased),
         n_contact=ho.sum().astype(jnp.int32),
-        q=v.qpos[i["arm_qpos"]],
-        obj=v.xpos[i["body"]],
+        q=v.qpos[i.arm_qpos],
+        obj=v.xpos[i.obj.body],
     )
     return obs, erased
 
@@ -182,7 +173,7 @@ def initial_state(
     if q0 is None:
         q0 = control.start_joints(traj, ik_seeds(), dt)
     q0 = jnp.asarray(q0, jnp.float32)
-    qpos0 = qpos0.at[scenes.ids(task)["arm_qpos"]].set(q0)
+    qpos0 = qpos0.at[scenes.ids(task).arm_qpos].set(q0)
     return m, qpos0, q0
 
 
@@ -247,7 +238,7 @@ def rollout(
     return _result(task, obs, q_cmd, layout, dt)
 
 
-@functools.cache
+@scenes.task_cache
 def make_rollout(task: str, steps: int, substeps: int, domain_rand: bool = False):
     """Cached jitted `fn(layout, traj[, dr_key][, q0][, cam]) -> RolloutResult` for `traj
     [steps, 7]` (`q0 [6]`: the plan's start joints; omitted, the start branch is searched;
@@ -265,7 +256,7 @@ def make_rollout(task: str, steps: int, substeps: int, domain_rand: bool = False
     )
 
 
-@functools.cache
+@scenes.task_cache
 def make_batched_rollout(task: str, steps: int, substeps: int, domain_rand: bool = False):
     """Cached jitted `vmap` of `make_rollout`: layouts `[B]`, trajectories `[B, steps, 7]`,
     optional start joints `[B, 6]` and cameras `[B]` (the last arguments)."""
@@ -290,7 +281,7 @@ def make_batched_rollout(task: str, steps: int, substeps: int, domain_rand: bool
 # positions after the step, kinematics and contacts of the state the step started from.
 
 
-@functools.cache
+@scenes.task_cache
 def _c_controls(task: str, substeps: int):
     """Jitted `(layouts [B], trajs [B, T, 7], q0s [B, 6] | None) -> (qpos0 [B, nq],
     q_cmd [B, T, 6], ctrl0 [B, nu], ctrl [B, T * substeps, nu])`."""
@@ -312,7 +303,7 @@ def _c_controls(task: str, substeps: int):
     return jax.jit(jax.vmap(one))
 
 
-@functools.cache
+@scenes.task_cache
 def _c_observe(task: str, substeps: int):
     """Jitted `(geom_size [B, ngeom, 3], layouts [B], views StateView [B, T], qpos0 [B, nq],
     q_cmd [B, T, 6], cams PinholeCamera [B]) -> RolloutResult [B]`: the observer scanned over
@@ -334,7 +325,7 @@ def _layout_key(layout: scenes.Layout) -> bytes:
     return b"".join(np.asarray(x).tobytes() for x in jax.tree_util.tree_leaves(layout))
 
 
-@functools.cache
+@scenes.task_cache
 def _apply_layout_jit(task: str):
     return jax.jit(lambda lay: scenes.apply_layout(task, scenes.mjx_model(task), lay)[0])
 

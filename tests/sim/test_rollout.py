@@ -52,7 +52,6 @@ TOL_PROGRESS_DEFAULT = 1e-4  # m of drawer travel
 TOL_IMAGE = {"grasp": 3e-3}
 TOL_IMAGE_DEFAULT = 1e-3
 MAX_CONTACT_ROWS_DIFFERENT = 1  # the contact flag may flip one row earlier / later (measured 0)
-SHIFTS = reference.OFFSETS  # 5 cm off the object / handle / marks
 # Closing a drawer or a door is a push: any part of the hand does it, so a shifted hand may
 # still succeed; those two are not contact-critical.
 CONTACT_CRITICAL = ("grasp", "open_drawer", "open_fridge", "wipe")
@@ -64,9 +63,11 @@ def _layout_and_traj(task, seed, steps):
     return lay, reference.reference_trajectory(task, lay, steps)
 
 
-def _check_mjx_vs_c(task):
+def _check_mjx_vs_c(task, like=None):
     """MJX vs MuJoCo C on rows 40-60 of the 100-row reference (closing on the object / handle /
-    board and moving it): 20 rows x 10 substeps = 200 physics steps."""
+    board and moving it): 20 rows x 10 substeps = 200 physics steps; the tolerances of task
+    `like` (default `task`: a variant takes those of the task it varies)."""
+    like = task if like is None else like
     lay, traj = _layout_and_traj(task, 0, 100)
     traj = traj[40:60]
     fn = rollout.make_rollout(task, STEPS, SUBSTEPS)
@@ -97,10 +98,10 @@ def _check_mjx_vs_c(task):
     np.testing.assert_allclose(r.q_cmd, rc.q_cmd, atol=1e-5)  # the same controls
     assert dev["tcp"] < TOL_TCP, dev
     assert dev["q"] < TOL_Q, dev
-    assert dev["obj"] < TOL_OBJ.get(task, TOL_OBJ_DEFAULT), dev
-    assert dev["progress"] < TOL_PROGRESS.get(task, TOL_PROGRESS_DEFAULT), dev
+    assert dev["obj"] < TOL_OBJ.get(like, TOL_OBJ_DEFAULT), dev
+    assert dev["progress"] < TOL_PROGRESS.get(like, TOL_PROGRESS_DEFAULT), dev
     assert dev["contact_rows"] <= MAX_CONTACT_ROWS_DIFFERENT, dev
-    assert dev["image"] < TOL_IMAGE.get(task, TOL_IMAGE_DEFAULT), dev
+    assert dev["image"] < TOL_IMAGE.get(like, TOL_IMAGE_DEFAULT), dev
     return fn, r, lay, traj
 
 
@@ -144,20 +145,28 @@ def test_batched_mjx_rollout_with_domain_randomisation():
     assert np.all(np.isfinite(np.asarray(r.priors.wrist_pos)))
 
 
-@pytest.mark.parametrize("task", TASKS)
-def test_scripted_reference_succeeds_and_shifted_fails(task):
-    """Fast version of the 100-draw check (`-m slow` runs 100): two draws per task."""
-    for seed in (0, 1) if task != "grasp" else (0, 2):
+def _check_scripted_reference(task, seeds, shifted_fails):
+    """In MuJoCo C, the scripted reference succeeds on the layouts of `seeds`, within the joint
+    limits and with bounded tracking lag; with `shifted_fails`, shifted by the task's offset it
+    fails."""
+    for seed in seeds:
         lay, traj = _layout_and_traj(task, seed, REF_STEPS)
         r = rollout.rollout_c(task, lay, traj, SUBSTEPS)
         assert bool(r.success), (task, seed, np.asarray(r.progress)[-1])
-        if task in CONTACT_CRITICAL:
-            bad = rollout.rollout_c(task, lay, reference.shifted(traj, SHIFTS[task]), SUBSTEPS)
+        if shifted_fails:
+            shift = TASKS[task].offset
+            bad = rollout.rollout_c(task, lay, reference.shifted(traj, shift), SUBSTEPS)
             assert not bool(bad.success), (task, seed, np.asarray(bad.progress)[-1])
         # Joint lag under contact (pushing a door shut): 0.21 rad measured on close_fridge seed 0.
         assert float(r.track_err.max()) < 0.25
         lim = np.asarray(model.rm65.JOINT_LIMIT) + 0.01  # soft limits: 10 mrad slack measured
         assert np.all(np.asarray(r.joint_max) <= lim) and np.all(np.asarray(r.joint_min) >= -lim)
+
+
+@pytest.mark.parametrize("task", TASKS)
+def test_scripted_reference_succeeds_and_shifted_fails(task):
+    """Fast version of the 100-draw check (`-m slow` runs 100): two draws per task."""
+    _check_scripted_reference(task, (0, 1) if task != "grasp" else (0, 2), task in CONTACT_CRITICAL)
 
 
 @pytest.mark.slow
@@ -186,7 +195,7 @@ def test_batched_mujoco_c_simulator_stacks_rollout_c():
     stacked as the MJX batch is; `auto` picks it on a machine without an accelerator."""
     task = "grasp"
     lay, traj = _layout_and_traj(task, 0, REF_STEPS)
-    trajs = jnp.stack([traj, reference.shifted(traj, SHIFTS[task])])
+    trajs = jnp.stack([traj, reference.shifted(traj, TASKS[task].offset)])
     lays = jax.tree_util.tree_map(lambda x: jnp.stack([x, x]), lay)
     sim = rollout.make_batched_rollout_c(task, REF_STEPS, SUBSTEPS)
     res = sim(lays, trajs)
@@ -231,9 +240,11 @@ def test_scripted_executions_hold_and_shift_the_reference():
     assert set(ex) == set(reference.SCRIPTED) and all(v.shape == (64, 7) for v in ex.values())
     np.testing.assert_array_equal(ex["reference"], ref)
     assert np.ptp(np.asarray(ex["static"]), axis=0).max() == 0.0
-    on = round(reference.PHASE_TIMES["open_drawer"][0] * 63)
+    on = round(TASKS["open_drawer"].phase_times[0] * 63)
     np.testing.assert_array_equal(ex["reach_hold"][:on], ref[:on])
     assert np.ptp(np.asarray(ex["reach_hold"][on:]), axis=0).max() == 0.0
     np.testing.assert_allclose(
-        ex["offset"][:, :3] - ref[:, :3], np.broadcast_to(SHIFTS["open_drawer"], (64, 3)), atol=1e-6
+        ex["offset"][:, :3] - ref[:, :3],
+        np.broadcast_to(TASKS["open_drawer"].offset, (64, 3)),
+        atol=1e-6,
     )

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from cia_jax.sim import camera, randomize, scenes, success
-from cia_jax.tasks import LAYOUT_RANGES, TASKS
+from cia_jax.tasks import LAYOUT_RANGES, TASKS, wipe
 
 
 @pytest.mark.parametrize("task", TASKS)
@@ -48,10 +48,10 @@ def test_apply_layout_places_the_contact_target(task):
     d.qpos[:] = np.asarray(qpos)
     mujoco.mj_kinematics(mj, d)
     i = scenes.ids(task)
-    gid = int(i["obj_geoms"][int(lay.shape)]) if task == "grasp" else int(i["obj_geoms"][0])
+    gid = int(i.obj.geoms[int(lay.shape)]) if task == "grasp" else int(i.obj.geoms[0])
     pos = d.geom_xpos[gid]
     if task == "wipe":  # board centre top
-        pos = pos + np.array([0.0, 0.0, scenes.BOARD_HALF[2]])
+        pos = pos + np.array([0.0, 0.0, wipe.BOARD_HALF[2]])
     np.testing.assert_allclose(pos, np.asarray(lay.target), atol=1e-5)
 
 
@@ -139,7 +139,7 @@ def test_laid_out_geom_bounds_match_mujoco_compiler(shape):
     )
     mx, _ = scenes.apply_layout("grasp", scenes.mjx_model("grasp"), lay)
     mj = scenes.to_mj_model("grasp", mx)
-    for gid in scenes.ids("grasp")["obj_geoms"]:
+    for gid in scenes.ids("grasp").obj.geoms:
         t, size = mujoco.mjtGeom(mj.geom_type[gid]).name[7:].lower(), mj.geom_size[gid]
         n = {"sphere": 1, "capsule": 2, "box": 3}[t]
         ref = mujoco.MjModel.from_xml_string(
