@@ -1,4 +1,5 @@
-"""The README's composition example runs as written."""
+"""The README's composition example runs as written (its "Add a task" example runs in
+`tests/tasks/test_tasks.py`, with the MJX and MuJoCo C checks of the task it registers)."""
 
 import re
 from pathlib import Path
