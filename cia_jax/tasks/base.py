@@ -15,6 +15,7 @@ human, the robot origin for the robot. Ranges are `(low, high)` of uniform draws
 
 from __future__ import annotations
 
+import abc
 import dataclasses
 from collections.abc import Mapping
 from typing import ClassVar
@@ -128,8 +129,9 @@ def frozen_ids(*ids) -> np.ndarray:
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
-class Task:
-    """One task: its data as fields, its behaviour as methods (overridden per family).
+class Task(abc.ABC):
+    """One task: its data as fields, its behaviour as methods (a family implements the abstract
+    ones; instantiating a family that misses one fails, naming it).
 
     Attributes:
       name: registry key, e.g. `"open_drawer"`.
@@ -153,9 +155,9 @@ class Task:
 
     # --- layouts --------------------------------------------------------------------------
 
+    @abc.abstractmethod
     def sample_layout(self, key: jax.Array) -> Layout:
         """Draws a layout from `ranges` (pure; vmap over keys for a batch)."""
-        raise NotImplementedError(f"task {self.name!r}: sample_layout")
 
     def closed_handle_pos(self, layout: Layout) -> jax.Array:
         """Handle position `[3]` with the drawer / door closed (the target for the others)."""
@@ -163,19 +165,19 @@ class Task:
 
     # --- the scene ------------------------------------------------------------------------
 
+    @abc.abstractmethod
     def scene_parts(self, hand_geoms: tuple[str, ...]) -> tuple[str, str]:
         """`(worldbody, contact)` MJCF fragments at a nominal layout; `hand_geoms` are the hand
         geom names to pair with the object."""
-        raise NotImplementedError(f"task {self.name!r}: scene_parts")
 
+    @abc.abstractmethod
     def object_ids(self, m) -> ObjectIds:
         """The task's `ObjectIds` (or the family's subclass) from a compiled `mujoco.MjModel`."""
-        raise NotImplementedError(f"task {self.name!r}: object_ids")
 
+    @abc.abstractmethod
     def apply_layout(self, ids: SceneIds, m, layout: Layout, qpos: jax.Array):
         """Writes `layout` into `mjx.Model` `m` (body positions, sizes, masses, joint ranges)
         and the object's joint into `qpos [nq]`; returns `(m, qpos)` (pure, vmappable)."""
-        raise NotImplementedError(f"task {self.name!r}: apply_layout")
 
     def resized_geoms(self, ids: SceneIds) -> tuple[int, ...]:
         """Geoms whose size `apply_layout` sets (their bounding volumes must follow)."""
@@ -188,39 +190,39 @@ class Task:
         the object joint's position (slide travel m / hinge angle rad)."""
         return qpos[ids.obj.qpos]
 
+    @abc.abstractmethod
     def success(self, prog: jax.Array, layout: Layout, dt: float) -> jax.Array:
         """Bool success from the progress series `prog [T]` sampled every `dt` seconds."""
-        raise NotImplementedError(f"task {self.name!r}: success")
 
     def erase_marks(self, erased, marks, con_pos, con_touch) -> jax.Array:
         """Marks erased by the touching hand-object contacts (only wiping erases any)."""
         return erased
 
+    @abc.abstractmethod
     def box_geom(self, ids: SceneIds, geom_size, layout: Layout):
         """`(geom id, half-extents [3])` of the geom whose box the cameras see."""
-        raise NotImplementedError(f"task {self.name!r}: box_geom")
 
     # --- motion -----------------------------------------------------------------------------
 
+    @abc.abstractmethod
     def workspace(self) -> tuple[tuple[float, float], ...]:
         """`(x, y, z)` ranges, metres, the tool must reach over all layouts (no margin)."""
-        raise NotImplementedError(f"task {self.name!r}: workspace")
 
+    @abc.abstractmethod
     def reference(self, layout: Layout, steps: int) -> jax.Array:
         """`[steps, 7]` scripted trajectory (tcp, axis-angle, gripper) for `layout` (pure)."""
-        raise NotImplementedError(f"task {self.name!r}: reference")
 
     def demo_contact(self, ref: jax.Array) -> jax.Array:
         """Contact state `[S]` of the demonstrator along the reference `ref [S, 7]`: the
         closed hand, by default."""
         return (ref[:, 6] > 0.5).astype(jnp.float32)
 
+    @abc.abstractmethod
     def demo_object(self, layout: Layout) -> dict:
         """How the object moves in a human demonstration: `corners [8, 3]` of its box at the
         start, `attach [3]` (axes along which it follows the hand), `hinge` (1: it swings
         about `hinge_pos [3]` from `angles[0]` to `angles[1]`), `marks [N_MARKS, 3]` and
         `wipe` (1: the box is the marks')."""
-        raise NotImplementedError(f"task {self.name!r}: demo_object")
 
 
 def box_corners(center: jax.Array, half) -> jax.Array:

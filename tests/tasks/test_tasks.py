@@ -46,6 +46,14 @@ def test_registry_maps_names_to_tasks_and_refuses_bad_registrations():
         tasks.unregister("nope")
     with pytest.raises(dataclasses.FrozenInstanceError):
         TASKS["grasp"].name = "x"
+
+    @dataclasses.dataclass(frozen=True, eq=False)
+    class Unfinished(tasks.Task):  # a family that forgot most of its methods
+        def sample_layout(self, key):
+            return TASKS["grasp"].sample_layout(key)
+
+    with pytest.raises(TypeError, match="abstract method.*apply_layout"):
+        Unfinished(name="u", ranges={}, label="U", phase_times=(0.2, 0.8), offset=(0, 0, 0.05))
     assert tuple(TASKS) == PAPER_TASKS  # nothing above changed the registry
 
 
