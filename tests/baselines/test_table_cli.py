@@ -35,7 +35,7 @@ def test_table_puts_each_paper_number_beside_its_own_cell(tmp_path):
     )
     rows = (tmp_path / "t.md").read_text().splitlines()
     header = [c.strip() for c in rows[4].strip("|").split("|")]
-    assert header == ["Method", table1.COLUMN["grasp"], table1.COLUMN["open_drawer"]]
+    assert header == ["Method", "Grasp", "Open Drawer"]  # the tasks' labels (`Task.label`)
     cells = {
         r.split("|")[1].strip(): [c.strip() for c in r.strip("|").split("|")[1:]] for r in rows[6:9]
     }
