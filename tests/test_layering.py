@@ -75,7 +75,11 @@ def _imports(path: Path, name: str, known: set[str]) -> set[str]:
                 mod = ".".join(base + ([node.module] if node.module else []))
             else:
                 mod = node.module or ""
-            targets = [mod] + [f"{mod}.{a.name}" for a in node.names]
+            # `from pkg import sub` is an edge to the submodule alone (a package's
+            # `__init__` runs before any of its submodules anyway); `from mod import name`
+            # an edge to the module.
+            subs = [f"{mod}.{a.name}" for a in node.names if f"{mod}.{a.name}" in known]
+            targets = subs + ([mod] if len(subs) < len(node.names) else [])
         for t in targets:
             if t.split(".")[0] not in ("cia_jax", "experiments", "benchmarks"):
                 continue
