@@ -1,4 +1,6 @@
 """Realman RM65 + Inspire hand adapter over Realman's official Python SDK (`Robotic_Arm`).
+About 490 lines because the frame conversions, the link and reconnect policy, the streaming
+loop and the recorded priors of one controller read best in one place.
 
 Frames. Trajectories are in the anchor frame (robot origin, `cia_jax/kinematics/rm65.py`); the
 controller takes flange poses `[x, y, z, rx, ry, rz]` (metres, radians, Realman's fixed-axis
