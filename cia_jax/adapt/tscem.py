@@ -11,6 +11,13 @@ After the candidates are executed and scored, the `num_elites` best (highest fit
 the elites' `k` and `beta`, with a floor on each standard deviation and an optional smoothing
 `alpha` (new = alpha * old + (1 - alpha) * fitted; alpha = 0 is plain CEM).
 
+The elite count of one `tell` may also be passed as data, `tell(..., num_elites=n)` with
+`1 <= n <= TSCEM.num_elites`: the top `TSCEM.num_elites` are taken and only the first `n`
+(a mask) refit the distribution, so one compiled `tell` serves every count. The host loop
+needs this: it refits on the executed candidates, fewer than planned when the safety checks
+refuse some, and pads them to `popsize` with `-inf` fitness (which ranks last, ties towards
+the lower index, so the real ones come first).
+
 Fitness is "higher is better". With the paper's alignment reward (Eq. reward), the fitness
 of an execution is the *negative* alignment distance, `-sum_t ||z^r_t - z^h_t||^2`, so that
 the elites are the executions closest to the human demonstration. Non-finite fitness (for
@@ -24,7 +31,7 @@ so two equal instances share compiled code. State is a `flax.struct.dataclass`:
     strategy = TSCEM(num_directions=K)
     state = strategy.init(directions, v_init)
     cand, k, beta, state = strategy.ask(state, key)
-    state = strategy.tell(state, k, beta, fitness)
+    state = strategy.tell(state, k, beta, fitness)            # or num_elites=n (data)
 """
 
 from __future__ import annotations
@@ -131,7 +138,12 @@ class TSCEM:
         return _ask(self, state, key)
 
     def tell(
-        self, state: TSCEMState, k: jax.Array, beta: jax.Array, fitness: jax.Array
+        self,
+        state: TSCEMState,
+        k: jax.Array,
+        beta: jax.Array,
+        fitness: jax.Array,
+        num_elites: int | jax.Array | None = None,
     ) -> TSCEMState:
         """Refits the distribution to the top-`num_elites` candidates by fitness (higher wins).
 
@@ -140,8 +152,25 @@ class TSCEM:
           k: `[P]` direction indices returned by `ask`.
           beta: `[P]` editing scales returned by `ask`.
           fitness: `[P]` fitness (negative alignment distance); non-finite ranks last.
+          num_elites: elites of this call, `1 <= n <= self.num_elites`, as data (an int or an
+            int `[]` array; traced values are clipped into the range): every count runs the
+            same compiled `tell`. None: `self.num_elites`.
+
+        Raises:
+          ValueError: a concrete `num_elites` outside `[1, self.num_elites]`.
         """
-        return _tell(self, state, k, beta, fitness)
+        if num_elites is None:
+            num_elites = self.num_elites
+        else:
+            try:
+                n = int(num_elites)
+            except jax.errors.ConcretizationTypeError:  # traced: clipped in `_tell_impl`
+                n = None
+            if n is not None and not 1 <= n <= self.num_elites:
+                raise ValueError(
+                    f"TSCEM.tell: num_elites must be in [1, {self.num_elites}], got {n}"
+                )
+        return _tell(self, state, k, beta, fitness, jnp.asarray(num_elites, jnp.int32))
 
 
 def _init_impl(cfg: TSCEM, directions: jax.Array, v_init: jax.Array) -> TSCEMState:
@@ -169,18 +198,37 @@ def _ask_impl(cfg: TSCEM, state: TSCEMState, key: jax.Array):
     return candidates, k, beta, state
 
 
+def _masked_mean_std(x: jax.Array, mask: jax.Array, count: jax.Array):
+    """Mean and standard deviation (ddof 0) of `x[mask]` (`count` true entries, a traced
+    int), as `jnp.mean` / `jnp.std` of the `count` values compile for a constant count: XLA
+    rewrites a division by a constant into a multiplication by its float32 reciprocal, and the
+    masked-out entries add zeros, so the two agree bit for bit (tests/adapt/test_tscem.py)."""
+    inv = 1.0 / count.astype(jnp.float32)
+    mean = jnp.sum(jnp.where(mask, x, 0.0)) * inv
+    var = jnp.sum(jnp.square(jnp.where(mask, x - mean, 0.0))) * inv
+    return mean, jnp.sqrt(var)
+
+
 def _tell_impl(
-    cfg: TSCEM, state: TSCEMState, k: jax.Array, beta: jax.Array, fitness: jax.Array
+    cfg: TSCEM,
+    state: TSCEMState,
+    k: jax.Array,
+    beta: jax.Array,
+    fitness: jax.Array,
+    num_elites: jax.Array,
 ) -> TSCEMState:
     fitness = jnp.where(jnp.isfinite(fitness), fitness, -jnp.inf)
     elite_fit, idx = jax.lax.top_k(fitness, cfg.num_elites)
-    k_e = k[idx].astype(jnp.float32)
+    count = jnp.clip(num_elites, 1, cfg.num_elites)
+    mask = jnp.arange(cfg.num_elites) < count  # the first `count` of the sorted top
+    k_mean, k_std = _masked_mean_std(k[idx].astype(jnp.float32), mask, count)
     b_e = beta[idx]
+    b_mean, b_std = _masked_mean_std(b_e, mask, count)
     a = cfg.alpha
-    mu_k = a * state.mu_k + (1 - a) * jnp.mean(k_e)
-    sigma_k = a * state.sigma_k + (1 - a) * jnp.std(k_e)
-    mu_b = a * state.mu_beta + (1 - a) * jnp.mean(b_e)
-    sigma_b = a * state.sigma_beta + (1 - a) * jnp.std(b_e)
+    mu_k = a * state.mu_k + (1 - a) * k_mean
+    sigma_k = a * state.sigma_k + (1 - a) * k_std
+    mu_b = a * state.mu_beta + (1 - a) * b_mean
+    sigma_b = a * state.sigma_beta + (1 - a) * b_std
     improved = elite_fit[0] > state.best_fitness
     return state.replace(
         mu_k=mu_k,

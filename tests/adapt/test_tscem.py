@@ -1,5 +1,7 @@
 """TS-CEM: convergence (Python loop and lax.scan), numpy reference, no recompiles."""
 
+import functools
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -144,3 +146,68 @@ def test_second_call_compiles_nothing():
 def test_bad_config_is_one_line_error():
     with pytest.raises(ValueError, match="num_elites"):
         TSCEM(num_directions=3, popsize=4, num_elites=5)
+
+
+@functools.partial(jax.jit, static_argnums=0)
+def _sliced_tell(cfg, state, k, beta, fitness):
+    """`tell` as it was before the elite mask (the reference): top `cfg.num_elites` of the
+    given candidates, plain `jnp.mean` / `jnp.std` of their `k` and `beta` (alpha = 0)."""
+    fitness = jnp.where(jnp.isfinite(fitness), fitness, -jnp.inf)
+    elite_fit, idx = jax.lax.top_k(fitness, cfg.num_elites)
+    k_e, b_e = k[idx].astype(jnp.float32), beta[idx]
+    improved = elite_fit[0] > state.best_fitness
+    return state.replace(
+        mu_k=jnp.mean(k_e),
+        sigma_k=jnp.maximum(jnp.std(k_e), cfg.min_sigma_k),
+        mu_beta=jnp.mean(b_e),
+        sigma_beta=jnp.maximum(jnp.std(b_e), cfg.min_sigma_beta),
+        best_fitness=jnp.where(improved, elite_fit[0], state.best_fitness),
+        best_k=jnp.where(improved, k[idx[0]].astype(jnp.int32), state.best_k),
+        best_beta=jnp.where(improved, b_e[0], state.best_beta),
+        generation=state.generation + 1,
+    )
+
+
+def test_elite_count_as_data_equals_sliced_tell_and_compiles_once():
+    """The host loop's `tell`: `m` executed candidates padded to `popsize` with -inf fitness
+    and `num_elites=min(E, m)` as data equals the tell before the mask on the `m` executions
+    alone (popsize m, num_elites min(E, m)) value for value, and the numpy refit; every count
+    runs one compiled `tell`."""
+    directions, v_init, _ = _problem(5)
+    popsize, elites = 8, 3
+    strat = TSCEM(num_directions=K, popsize=popsize, num_elites=elites)
+    state = strat.init(directions, v_init).replace(best_fitness=jnp.float32(-0.9))
+    _, k, beta, _ = strat.ask(state, jax.random.PRNGKey(3))
+    rng = np.random.default_rng(1)
+    fitness = rng.normal(size=popsize).astype(np.float32) - 1.0
+    fitness[2] = -np.inf  # a refused execution
+    fields = ("mu_k", "sigma_k", "mu_beta", "sigma_beta", "best_fitness", "best_k", "best_beta")
+    sizes = None
+    for m in range(1, popsize + 1):
+        n, pad = min(elites, m), popsize - m
+        kp = jnp.concatenate([k[:m], jnp.zeros(pad, jnp.int32)])
+        bp = jnp.concatenate([beta[:m], jnp.zeros(pad, jnp.float32)])
+        fp = jnp.asarray(np.concatenate([fitness[:m], np.full(pad, -np.inf, np.float32)]))
+        got = strat.tell(state, kp, bp, fp, num_elites=n)
+        sizes = sizes or tscem._tell._cache_size()
+        sliced = TSCEM(num_directions=K, popsize=m, num_elites=n)
+        ref = _sliced_tell(sliced, state, k[:m], beta[:m], jnp.asarray(fitness[:m]))
+        for name in fields:
+            np.testing.assert_array_equal(
+                np.asarray(getattr(got, name)), np.asarray(getattr(ref, name)), f"m={m} {name}"
+            )
+        _, new = _numpy_tell(
+            0.0, 0.0, 0.0, 0.0, np.asarray(k[:m]), np.asarray(beta[:m]), fitness[:m], n, 0.0,
+            strat.min_sigma_k, strat.min_sigma_beta,
+        )  # fmt: skip
+        got4 = np.asarray([got.mu_k, got.sigma_k, got.mu_beta, got.sigma_beta], np.float64)
+        np.testing.assert_allclose(got4, new, rtol=1e-5, atol=1e-6, err_msg=f"m={m}")
+    # Counts 1, 2 and 3 over eight calls: one compiled `tell`.
+    assert tscem._tell._cache_size() == sizes
+    # A traced count (inside the caller's jit) gives the same refit.
+    traced = jax.jit(lambda s, n: strat.tell(s, kp, bp, fp, num_elites=n))(state, 2)
+    ref = strat.tell(state, kp, bp, fp, num_elites=2)
+    np.testing.assert_array_equal(np.asarray(traced.mu_beta), np.asarray(ref.mu_beta))
+    for bad in (0, elites + 1):
+        with pytest.raises(ValueError, match="num_elites"):
+            strat.tell(state, kp, bp, fp, num_elites=bad)
