@@ -1,14 +1,15 @@
 """Benchmark of one TS-CEM iteration with rollouts and reward included, candidates/s.
 
 One iteration, as the host loop runs it (jitted pieces, one sync at the end):
-`TSCEM.ask` (P candidate latents) -> TrajGAN `generate` (vmap) -> feasible plans
-(`cia_jax.adapt.feasible.feasible_plans`, the joint-speed-limited path the host executes,
-including each plan's start-branch search) -> MJX batched rollout (or,
-`--rollouts c`, the CPU host's MuJoCo C twin, one candidate after another) of
-every candidate in the scene (`cia_jax.sim.rollout.make_batched_rollout`, one layout
-broadcast to the batch, as the host simulates its belief of one scene) -> IAAformer
-alignment fitness against human embeddings (`cia_jax.adapt.reward.alignment_fitness`) ->
-`TSCEM.tell`. Weights are freshly initialised (cost does not depend on training). The time
+`TSCEM.ask` (P candidate latents) -> the host loop's candidate evaluation
+(`cia_jax.adapt.evaluate.evaluate`, the very function `TrialRunner` and the sharded TS-CEM
+call): TrajGAN `generate` (vmap) -> feasible plans (`cia_jax.adapt.feasible`, the
+joint-speed-limited path the host executes, including each plan's start-branch search) ->
+MJX batched rollout (or, `--rollouts c`, the CPU host's MuJoCo C twin) of every candidate
+from its plan's start joints in the scene (`cia_jax.sim.rollout.make_batched_simulator`, one
+layout broadcast to the batch, as the host simulates its belief of one scene) -> rotations
+unwrapped -> IAAformer alignment fitness against human embeddings
+(`cia_jax.adapt.reward.AlignmentReward`) -> `TSCEM.tell`. Weights are freshly initialised (cost does not depend on training). The time
 of the first call (compilation) is reported apart; repeated calls compile nothing (asserted).
 The rollout alone is also timed, so the share of the simulator is visible.
 
@@ -29,7 +30,8 @@ import numpy as np
 from benchmarks import common
 from benchmarks.inversion import make_params
 from cia_jax.adapt.candidates import candidate_plans
-from cia_jax.adapt.reward import alignment_fitness, embed_batch
+from cia_jax.adapt.evaluate import evaluate, simulator
+from cia_jax.adapt.reward import AlignmentReward, embed_batch
 from cia_jax.adapt.tscem import TSCEM
 from cia_jax.align.model import IAAConfig, init_params
 from cia_jax.sim import model, scenes
@@ -53,21 +55,20 @@ def build(task: str, popsize: int, steps: int, substeps: int, quick: bool, rollo
     layout = scenes.sample_layout(task, jax.random.key(7))
     layouts = jax.tree.map(lambda x: jnp.broadcast_to(x, (popsize,) + x.shape), layout)
     rollout = make_batched_simulator(task, steps, substeps, rollouts)
-
+    simulate = simulator(task, substeps, rollouts)  # the same rollout, as `evaluate` calls it
+    reward = AlignmentReward(iaa, z_h, humans.mask, iaa_cfg)
     dt = substeps * model.TIMESTEP
-    # What the host loop rolls out: the feasible plans, each from its carried start joints.
-    plans = lambda g, v: candidate_plans(g, v, dt)[1:]
 
     def iteration(state, key):
         # Jitted pieces composed on the host (as `cia_jax.adapt.host` does): the rollout is
         # compiled once and shared with `rollout_only`; one sync at the end.
         k_ask, k_fit = jax.random.split(key)
         cand, kk, beta, state = strategy.ask(state, k_ask)
-        res = rollout(layouts, *plans(gan, cand))
-        fit = alignment_fitness(iaa, res.priors, z_h, humans.mask, k_fit, iaa_cfg)
-        return strategy.tell(state, kk, beta, fit), (fit, res.success)
+        scored = evaluate(task, dt, simulate, reward, gan, layout, cand, k_fit)
+        return strategy.tell(state, kk, beta, scored.fitness), (scored.fitness, scored.success)
 
-    trajs0 = plans(gan, strategy.ask(state, jax.random.key(8))[0])
+    # What `evaluate` rolls out: the feasible plans, each from its carried start joints.
+    trajs0 = candidate_plans(gan, strategy.ask(state, jax.random.key(8))[0], dt)[1:]
     rollout_only = lambda: rollout(layouts, *trajs0)
     return iteration, rollout_only, state
 

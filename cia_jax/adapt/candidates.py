@@ -1,16 +1,12 @@
-"""One candidate evaluation's first half: latents -> `G(v)` -> feasible plans and their starts.
-
-The host loop (`cia_jax.adapt.host.TrialRunner.plans`), the sharded TS-CEM iteration
-(`cia_jax.parallel.tscem.make_mjx_evaluate`) and the TS-CEM benchmark (`benchmarks.tscem`)
-all turn a latent population into what is rolled out and executed through this module, so the
-three score the same trajectories from the same start joints:
+"""The first stage of one candidate evaluation: latents -> `G(v)` -> feasible plans, starts.
 
     gens = vmap(G)(latents)                                  [B, steps, 7]
     plans, starts = feasible_plans_and_starts(gens, dt)      [B, steps, 7], [B, 6]
 
-`candidate_plans` composes the two jitted pieces on the host (the host loop's exact numbers);
-`candidate_plans_traced` is the same composition for use inside a caller's own `jit` /
-`shard_map` (the sharded iteration), where XLA may fuse it.
+Two jitted pieces: called on the host they are the host loop's exact numbers; called inside a
+caller's `jit` / `shard_map` they are inlined into its program. Every caller reaches this
+through `cia_jax.adapt.evaluate.evaluate` (the host loop, the sharded TS-CEM, the benchmark),
+except the host loop's plan of `G(v_init)` (`TrialRunner.plans`), which is not rolled out.
 """
 
 from __future__ import annotations
@@ -19,7 +15,7 @@ import functools
 
 import jax
 
-from cia_jax.adapt.feasible import feasible_plan_and_start, feasible_plans_and_starts
+from cia_jax.adapt.feasible import feasible_plans_and_starts
 from cia_jax.trajgan.train import TrajGANParams, generate
 
 
@@ -49,13 +45,4 @@ def candidate_plans(
     return gens, plans, starts
 
 
-def candidate_plans_traced(
-    gan: TrajGANParams, latents: jax.Array, dt: float
-) -> tuple[jax.Array, jax.Array, jax.Array]:
-    """`candidate_plans` with a period, as one traceable function (no host round trip)."""
-    gens = jax.vmap(generate, in_axes=(None, 0))(gan, latents)
-    plans, starts = jax.vmap(lambda g: feasible_plan_and_start(g, dt))(gens)
-    return gens, plans, starts
-
-
-__all__ = ["generate_batch", "candidate_plans", "candidate_plans_traced"]
+__all__ = ["generate_batch", "candidate_plans"]

@@ -6,12 +6,15 @@
 2. `no_iteration`: `G(v_init)` is executed on the adapter.
 3. Each TS-CEM iteration: `ask` many candidates, roll them out (the `simulate` callable:
    batched MJX, or on a CPU its MuJoCo C twin, `cia_jax.sim.rollout.make_batched_simulator`)
-   on the scene as the host believes it to be, rank them by the IAAformer reward, send the best
+   on the scene as the host believes it to be and score them by the IAAformer reward (one
+   call of `cia_jax.adapt.evaluate.evaluate`, the evaluation the sharded TS-CEM and the
+   benchmark run too), rank them, send the best
    `executions` of them to the adapter (after the shared safety checks), score the recorded
    executions with the same reward, `tell` (refit on the elites of the *executed* ones, as
-   the paper does with real executions), and execute the policy of the iteration, the
-   best-rewarded execution so far `G(v_init + beta* n_k*)` (the very trajectory that was
-   executed): its success is the `iteration_i` row. (Success flags are only recorded; nothing in the loop reads them.)
+   the paper does with real executions; padded to `executions` with `-inf` and the elite
+   count passed as data, so one compiled `tell` serves every iteration), and execute the
+   policy of the iteration, the best-rewarded execution so far `G(v_init + beta* n_k*)` (the
+   very trajectory that was executed): its success is the `iteration_i` row. (Success flags are only recorded; nothing in the loop reads them.)
 
 Two choices the paper leaves open (both departures are recorded in the README):
 
@@ -47,13 +50,13 @@ import numpy as np
 
 from cia_jax import fault
 from cia_jax.adapt.candidates import candidate_plans
+from cia_jax.adapt.evaluate import evaluate, unwrap_rotations
 from cia_jax.adapt.log import ExecutionLog
-from cia_jax.adapt.reward import REWARDS, alignment_fitness
+from cia_jax.adapt.reward import REWARDS, AlignmentReward
 from cia_jax.adapt.tscem import TSCEM
 from cia_jax.align.model import IAAConfig
 from cia_jax.hardware.base import ControllerFault, SafetyError
 from cia_jax.priors.format import Priors, pad_batch
-from cia_jax.priors.kinematics import unwrap_axis_angle
 from cia_jax.tasks import robot_command
 from cia_jax.trajgan import inversion
 
@@ -137,6 +140,14 @@ class TrialRunner:
             init_sigma_beta=cfg.init_sigma_beta,
         )
         self.exec_strategy = dataclasses.replace(self.strategy, popsize=cfg.executions)
+        self.reward = AlignmentReward(
+            learned.iaa_params,
+            learned.z_human,
+            learned.mask_human,
+            learned.iaa_config,
+            cfg.n_demos,
+            cfg.reward == "two_sided",
+        )
 
     # -- pieces -------------------------------------------------------------------------
     def plans(self, latents: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array | None]:
@@ -146,24 +157,25 @@ class TrialRunner:
         the start branch is left to whoever executes it."""
         return candidate_plans(self.learned.gan_params, latents, self.plan_dt)
 
-    def fitness(self, robot: Priors, key: jax.Array) -> np.ndarray:
-        """Alignment fitness `[B]` of a padded batch of robot priors (rotations unwrapped in
-        time, as the human priors are)."""
-        lr = self.learned
-        robot = robot.replace(wrist_rot=jax.vmap(unwrap_axis_angle)(robot.wrist_rot))
+    def score(self, robot: Priors, key: jax.Array) -> jax.Array:
+        """Fitness `[B]` of rotation-unwrapped robot priors: `fitness_fn` where given, else
+        the alignment reward (`AlignmentReward`)."""
         if self.fitness_fn is not None:
             return np.asarray(self.fitness_fn(robot, key), np.float32)
-        f = alignment_fitness(
-            lr.iaa_params,
-            robot,
-            lr.z_human,
-            lr.mask_human,
-            key,
-            lr.iaa_config,
-            self.cfg.n_demos,
-            two_sided=self.cfg.reward == "two_sided",
+        return self.reward(robot, key)
+
+    def fitness(self, robot: Priors, key: jax.Array) -> np.ndarray:
+        """Fitness `[B]` of a padded batch of robot priors (rotations unwrapped in time, as
+        the human priors are), as numpy."""
+        return np.asarray(self.score(unwrap_rotations(robot), key))
+
+    def evaluate(self, latents: jax.Array, layout, key: jax.Array):
+        """The candidates `[B, 8]` planned, rolled out by `simulate` in `layout` and scored
+        (`cia_jax.adapt.evaluate.Scored`)."""
+        gan = self.learned.gan_params
+        return evaluate(
+            self.task, self.plan_dt, self.simulate, self.score, gan, layout, latents, key
         )
-        return np.asarray(f)
 
     def execute(self, rec_id: str, kind: str, traj: np.ndarray, layout, key, extra: dict,
                 start_q=None) -> dict:  # fmt: skip
@@ -259,13 +271,9 @@ class TrialRunner:
             k_it = jax.random.fold_in(k_cem, it)
             k_ask = jax.random.fold_in(k_it, 1)
             latents, kk, beta, state = self.strategy.ask(state, k_ask)
-            gens, trajs, starts = self.plans(latents)
-            layouts = jax.tree.map(
-                lambda x: jnp.broadcast_to(x, (cfg.population, *jnp.shape(x))), layout
-            )
-            robot, sim_success = self.simulate(layouts, robot_command(self.task, trajs), starts)
-            sim_fit = self.fitness(robot, k_rew)
-            sim_success = np.asarray(sim_success)
+            scored = self.evaluate(latents, layout, k_rew)
+            gens, trajs, starts = scored.generated, scored.plans, scored.starts
+            sim_fit, sim_success = np.asarray(scored.fitness), np.asarray(scored.success)
             ranked = np.argsort(-np.nan_to_num(sim_fit, nan=-np.inf))
             fault.point("tscem")
             order = self.select_safe(trial, it, ranked, trajs, starts)
@@ -281,13 +289,13 @@ class TrialRunner:
                 if fits[-1] > best_ex["reward"]:
                     best_ex = {"reward": fits[-1], "traj": np.asarray(trajs[c]), "gen": np.asarray(gens[c]),
                                "start": _row(starts, c), "k": int(kk[c]), "beta": float(beta[c])}  # fmt: skip
-            kk_e = jnp.asarray([int(kk[c]) for c in order])
-            beta_e = jnp.asarray([float(beta[c]) for c in order])
-            if order:
-                tell = dataclasses.replace(
-                    self.exec_strategy, num_elites=min(cfg.elites, len(order))
-                )
-                state = tell.tell(state, kk_e, beta_e, jnp.asarray(fits, jnp.float32))
+            if order:  # padded to `executions` (-inf ranks last): one compiled `tell`
+                pad = cfg.executions - len(order)
+                kk_e = jnp.asarray([int(kk[c]) for c in order] + [0] * pad, jnp.int32)
+                beta_e = jnp.asarray([float(beta[c]) for c in order] + [0.0] * pad, jnp.float32)
+                fit_e = jnp.asarray(fits + [-np.inf] * pad, jnp.float32)
+                n_elites = min(cfg.elites, len(order))
+                state = self.exec_strategy.tell(state, kk_e, beta_e, fit_e, num_elites=n_elites)
             # The policy after this iteration: the best-rewarded execution so far (the reward is
             # the only success signal the method has; the refit mean can fall between elites
             # of different directions).

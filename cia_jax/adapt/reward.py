@@ -13,6 +13,11 @@ one of its frames and scores as well as a success. The two-sided distance
 (`cia_jax.align.selection.two_sided_distance`) also averages the human -> robot direction, so
 every phase of the demonstration must be covered by some robot frame. `two_sided=False` is the
 paper's Eq. reward.
+
+`AlignmentReward` is `alignment_fitness` with its data bound, as a pytree: the weights and
+embeddings are leaves (arguments of whatever program traces it, not constants baked in) and
+the configuration is static, so one object scores on the host and inside `jit` / `shard_map`
+alike (`cia_jax.adapt.evaluate`).
 """
 
 from __future__ import annotations
@@ -21,6 +26,7 @@ import functools
 
 import jax
 import jax.numpy as jnp
+from flax import struct
 
 from cia_jax.align.model import IAAConfig, embed
 from cia_jax.align.selection import alignment_distance, two_sided_distance
@@ -72,3 +78,35 @@ def alignment_fitness(
         return -jnp.mean(d)
 
     return jax.vmap(one)(z_r, robot.mask)
+
+
+@struct.dataclass
+class AlignmentReward:
+    """`alignment_fitness` with its data bound: `reward(robot, key) -> fitness [B]`.
+
+    Attributes:
+      params: IAAformer parameters.
+      z_human: `[H, T_h, D]` human demonstration embeddings; `mask_human` `[H, T_h]`.
+      config: the IAAformer config (static).
+      n_demos: demonstrations averaged over (static).
+      two_sided: the two-sided distance (static; False: the paper's one-sided one).
+    """
+
+    params: dict
+    z_human: jax.Array
+    mask_human: jax.Array
+    config: IAAConfig = struct.field(pytree_node=False)
+    n_demos: int = struct.field(pytree_node=False, default=4)
+    two_sided: bool = struct.field(pytree_node=False, default=True)
+
+    def __call__(self, robot: Priors, key: jax.Array) -> jax.Array:
+        return alignment_fitness(
+            self.params,
+            robot,
+            self.z_human,
+            self.mask_human,
+            key,
+            self.config,
+            self.n_demos,
+            two_sided=self.two_sided,
+        )
