@@ -5,7 +5,8 @@ pairs per training step) on a mesh of the first `n` local devices, for each `n` 
 `--devices` (default: 1 and all). Per device count:
 
 - `cia_jax.parallel.tscem.sharded_iteration` with the real evaluation
-  (`make_mjx_evaluate`: TrajGAN generate -> MJX rollout -> IAAformer `alignment_fitness`),
+  (`make_mjx_evaluate`, the host loop's `cia_jax.adapt.evaluate.evaluate`: TrajGAN generate
+  -> feasible plans -> MJX rollout -> IAAformer `alignment_fitness`),
   candidates split over devices, only the elites gathered;
 - `cia_jax.parallel.data_parallel.make_align_step`, pairs split over devices, gradients
   all-reduced (`pmean`).
@@ -162,7 +163,7 @@ def main(argv=None) -> dict:
         "forced_host_devices": forced,
         "quick": args.quick,
         "notes": "Strong scaling (fixed total work) over meshes of the first n local devices. "
-        "cia_jax.parallel.tscem.sharded_iteration (TrajGAN -> MJX -> IAAformer reward, "
+        "cia_jax.parallel.tscem.sharded_iteration (TrajGAN -> feasible plans -> MJX -> IAAformer reward, "
         "candidates sharded, elites gathered) and data_parallel.make_align_step (pairs "
         "sharded, pmean gradients). "
         + ("Forced host devices share the same CPU cores: NOT a scaling result. " if forced else "")

@@ -4,8 +4,9 @@
 
 1. `TSCEM.ask` with the (replicated) key: every device draws the same `[P, 8]` candidates as
    one device would (the draw is a few hundred numbers; it is not worth splitting);
-2. `shard_map`: device `d` evaluates its slice `P / n` of the candidates (TrajGAN generate,
-   MJX rollout and IAAformer reward in `make_mjx_evaluate`) where they live, keeps its local
+2. `shard_map`: device `d` evaluates its slice `P / n` of the candidates where they live
+   (with `make_mjx_evaluate`: the host loop's evaluation `cia_jax.adapt.evaluate.evaluate`
+   with MJX rollouts: TrajGAN generate, feasible plans, rollout, IAAformer reward), keeps its local
    top `m = min(num_elites, P / n)` by fitness, and only these are `all_gather`ed;
 3. `TSCEM.tell` on the `n * m` gathered local winners. Every global elite is among its own
    device's top `m`: an element outside it is beaten by `m` others on its device, which for
@@ -16,7 +17,9 @@
    floating point (XLA may round differently at a different batch size).
 
 `evaluate_fn(aux, latents [B_local, 8], key) -> fitness [B_local]` (higher is better;
-non-finite ranks last). Departure from the issue's sketch `latents -> fitness`: the function
+non-finite ranks last), or a pytree with a `fitness` field (`cia_jax.adapt.evaluate.Scored`:
+the plans, priors and fitness), which then comes back in `metrics["evaluation"]`, batched
+over the `P` candidates and sharded like them. Departure from the issue's sketch `latents -> fitness`: the function
 also takes `aux`, a replicated pytree of everything it reads (network weights, human
 embeddings, the scene layout), so that weights are arguments of the compiled program rather
 than constants baked into it, and `key`, replicated, so that a reward that draws randomness
@@ -35,19 +38,26 @@ from flax import struct
 from jax.sharding import Mesh
 from jax.sharding import PartitionSpec as P
 
-from cia_jax.adapt.candidates import candidate_plans_traced
-from cia_jax.adapt.reward import alignment_fitness
+from cia_jax.adapt import evaluate as evaluation
+from cia_jax.adapt.reward import AlignmentReward
 from cia_jax.adapt.tscem import TSCEM, TSCEMState
 from cia_jax.align.model import IAAConfig
-from cia_jax.parallel.mesh import check_divisible, mesh_axis, replicated
-from cia_jax.priors.kinematics import unwrap_axis_angle
+from cia_jax.parallel.mesh import batch_sharding, check_divisible, mesh_axis, replicated
 from cia_jax.sim import model as sim_model
 from cia_jax.sim import scenes
-from cia_jax.sim.rollout import rollout
-from cia_jax.tasks import robot_command
 from cia_jax.trajgan.train import TrajGANParams
 
-EvaluateFn = Callable[[object, jax.Array, jax.Array], jax.Array]
+EvaluateFn = Callable[[object, jax.Array, jax.Array], object]
+
+
+def _fitness(out) -> jax.Array:
+    """The `[B]` fitness of an `evaluate_fn` result (the array, or its `fitness` field)."""
+    return out.fitness if hasattr(out, "fitness") else out
+
+
+def _extra(out) -> dict:
+    """`{"evaluation": out}` where `evaluate_fn` returned more than the fitness."""
+    return {"evaluation": out} if hasattr(out, "fitness") else {}
 
 
 def _split(key: jax.Array) -> tuple[jax.Array, jax.Array]:
@@ -67,11 +77,13 @@ def _metrics(fitness: jax.Array) -> dict:
 def _single_impl(strategy, evaluate_fn, state, key, aux):
     k_ask, k_eval = _split(key)
     cand, k, beta, _ = strategy.ask(state, k_ask)
-    fitness = evaluate_fn(aux, cand, k_eval)
+    out = evaluate_fn(aux, cand, k_eval)
+    fitness = _fitness(out)
     fit = jnp.where(jnp.isfinite(fitness), fitness, -jnp.inf)
     elite_fit, idx = jax.lax.top_k(fit, strategy.num_elites)
     new_state = strategy.tell(state, k, beta, fitness)
-    return new_state, cand[idx], elite_fit, {**_metrics(fitness), "fitness": fitness}
+    metrics = {**_metrics(fitness), "fitness": fitness, **_extra(out)}
+    return new_state, cand[idx], elite_fit, metrics
 
 
 @functools.partial(jax.jit, static_argnums=(0, 1))
@@ -88,14 +100,16 @@ def iteration(
       strategy: the static `TSCEM` configuration (`popsize` = P).
       state: the current search distribution.
       key: PRNG key, split into the `ask` key and the evaluation key.
-      evaluate_fn: `fn(aux, latents [B, 8], key) -> fitness [B]`; hashed by identity (keep
-        one function object per evaluator, or it recompiles).
+      evaluate_fn: `fn(aux, latents [B, 8], key) -> fitness [B]` (or a pytree with a
+        `fitness` field, e.g. `Scored`); hashed by identity (keep one function object per
+        evaluator, or it recompiles).
       aux: pytree `evaluate_fn` reads (weights, embeddings, layout).
 
     Returns:
       `(new_state, elite_latents [E, 8], elite_fitness [E], metrics)`, elites best first
       (E = `num_elites`, non-finite fitness reported as -inf); metrics: `best_fitness`,
-      `mean_fitness` (over finite ones), `n_finite`, `fitness [P]`.
+      `mean_fitness` (over finite ones), `n_finite`, `fitness [P]`, and `evaluation` (what
+      `evaluate_fn` returned, batched over `P`) where it returned more than the fitness.
     """
     return _single(strategy, evaluate_fn, state, key, aux)
 
@@ -108,7 +122,8 @@ def _sharded_impl(strategy, evaluate_fn, mesh, state, key, aux):
     cand, k, beta, _ = strategy.ask(state, k_ask)  # replicated: the single-device draw
 
     def local(aux, cand, k, beta, key):
-        fitness = evaluate_fn(aux, cand, key)
+        out = evaluate_fn(aux, cand, key)
+        fitness = _fitness(out)
         fit = jnp.where(jnp.isfinite(fitness), fitness, -jnp.inf)
         top, idx = jax.lax.top_k(fit, m)
         finite = jnp.isfinite(fitness)
@@ -117,12 +132,12 @@ def _sharded_impl(strategy, evaluate_fn, mesh, state, key, aux):
             jax.lax.psum(jnp.sum(jnp.where(finite, fitness, 0.0)), axis),
             jax.lax.psum(finite.sum().astype(jnp.int32), axis),
         )
-        return (top, k[idx], beta[idx], cand[idx]), stats, fitness
+        return (top, k[idx], beta[idx], cand[idx]), stats, out
 
     # The local winners come out as `[n * m]` arrays sharded device-major over the data axis;
     # the global top-k below reads them whole, so XLA all-gathers these `n * m` rows (and
     # nothing else: the `[P]` fitness stays sharded).
-    winners, stats, fitness = jax.shard_map(
+    winners, stats, out = jax.shard_map(
         local,
         mesh=mesh,
         in_specs=(P(), P(axis), P(axis), P(axis), P()),
@@ -143,7 +158,8 @@ def _sharded_impl(strategy, evaluate_fn, mesh, state, key, aux):
         "best_fitness": best,
         "mean_fitness": total / jnp.maximum(n_finite, 1),
         "n_finite": n_finite,
-        "fitness": fitness,  # [P], stays sharded over the data axis
+        "fitness": _fitness(out),  # [P], stays sharded over the data axis
+        **_extra(out),  # sharded likewise
     }
     return new_state, cand_g[idx], elite_fit, metrics
 
@@ -170,7 +186,8 @@ def sharded_iteration(
 
     Same arguments and results as `iteration`, plus the one-axis `mesh`; `P` must be a
     multiple of `mesh.size`. The state, elites and scalar metrics come back replicated;
-    `metrics["fitness"]` `[P]` stays sharded over the data axis (read it only if needed).
+    `metrics["fitness"]` `[P]` (and `metrics["evaluation"]`) stay sharded over the data axis
+    (read them only if needed).
     Equal to `iteration(strategy, state, key, evaluate_fn, aux)` (see the module docstring).
     One compiled program per `(strategy, evaluate_fn, mesh)`.
 
@@ -181,7 +198,39 @@ def sharded_iteration(
     return _sharded_jit(strategy, evaluate_fn, mesh)(state, key, aux)
 
 
-# --- the real evaluation: TrajGAN -> MJX rollout -> IAAformer reward ---------------------
+def _sharded_eval_impl(evaluate_fn, mesh, aux, latents, key):
+    axis = mesh_axis(mesh)
+    return jax.shard_map(
+        evaluate_fn,
+        mesh=mesh,
+        in_specs=(P(), P(axis), P()),
+        out_specs=P(axis),
+        check_vma=False,  # as in `_sharded_impl`
+    )(aux, latents, key)
+
+
+@functools.cache
+def _sharded_eval_jit(evaluate_fn: EvaluateFn, mesh: Mesh):
+    rep = replicated(mesh)
+    return jax.jit(
+        functools.partial(_sharded_eval_impl, evaluate_fn, mesh),
+        in_shardings=(rep, batch_sharding(mesh), rep),
+    )
+
+
+def sharded_evaluate(evaluate_fn: EvaluateFn, mesh: Mesh, aux, latents: jax.Array, key):
+    """`evaluate_fn(aux, latents, key)` with the population `latents [P, 8]` split over the
+    devices of `mesh`, as `sharded_iteration` evaluates its candidates (each device its
+    slice, `aux` and `key` replicated); the result stays sharded over the batch.
+
+    Raises:
+      ValueError: `P` is not divisible by the number of devices.
+    """
+    check_divisible(int(jnp.shape(latents)[0]), mesh, "sharded_evaluate latents")
+    return _sharded_eval_jit(evaluate_fn, mesh)(aux, latents, key)
+
+
+# --- the real evaluation: the host loop's, with MJX rollouts -------------------------------
 
 
 @struct.dataclass
@@ -206,37 +255,25 @@ class MJXAux:
 def make_mjx_evaluate(
     task: str, substeps: int, iaa_config: IAAConfig, n_demos: int = 4, two_sided: bool = True
 ) -> EvaluateFn:
-    """`evaluate_fn(aux: MJXAux, latents [B, 8], key) -> fitness [B]` of the adaptation loop.
+    """`evaluate_fn(aux: MJXAux, latents [B, 8], key) -> Scored [B]` of the adaptation loop.
 
-    Composes, per candidate latent: TrajGAN `generate` (`[steps, 7]`), its feasible plan and
-    start joints (`cia_jax.adapt.feasible.feasible_plan_and_start` at the control period
-    `substeps * model.TIMESTEP`, exactly what the host loop plans), `robot_command`, the MJX
-    rollout (`cia_jax.sim.rollout.rollout`, the function `make_batched_rollout` vmaps) in
-    `aux.layout` with `substeps` physics steps per row, rotations unwrapped in time (as
-    `cia_jax.adapt.host.TrialRunner.fitness` does) and the alignment reward
-    `cia_jax.adapt.reward.alignment_fitness` against `aux.z_human` (`n_demos` demonstrations
-    drawn with `key`; `two_sided` as there). Cached, so equal arguments give the same function object (and reuse
-    the compiled iteration).
+    The host loop's evaluation, `cia_jax.adapt.evaluate.evaluate`, traced: TrajGAN
+    `generate`, the feasible plans and their start joints at the control period
+    `substeps * model.TIMESTEP` (what the host loop plans with `plan_dt`), `robot_command`,
+    the MJX batched rollout (`evaluate.simulator(task, substeps, "mjx")`, the host's MJX
+    simulator) in `aux.layout`, rotations unwrapped, and the alignment reward
+    (`AlignmentReward` of `aux`'s weights and embeddings, `n_demos` demonstrations drawn with
+    `key`, `two_sided` as there). Its `fitness` is what `sharded_iteration` ranks. Cached, so
+    equal arguments give the same function object (and reuse the compiled iteration).
     """
-    m = scenes.mjx_model(scenes.check_task(task))
+    scenes.check_task(task)
     dt = substeps * sim_model.TIMESTEP
+    simulate = evaluation.simulator(task, substeps, "mjx")
 
-    def evaluate(aux: MJXAux, latents: jax.Array, key: jax.Array) -> jax.Array:
-        _, trajs, starts = candidate_plans_traced(aux.gan, latents, dt)
-        trajs = robot_command(task, trajs)
-        res = jax.vmap(lambda tr, q0: rollout(task, m, aux.layout, tr, substeps, q0=q0))(
-            trajs, starts
+    def evaluate(aux: MJXAux, latents: jax.Array, key: jax.Array) -> evaluation.Scored:
+        reward = AlignmentReward(
+            aux.iaa_params, aux.z_human, aux.mask_human, iaa_config, n_demos, two_sided
         )
-        robot = res.priors.replace(wrist_rot=jax.vmap(unwrap_axis_angle)(res.priors.wrist_rot))
-        return alignment_fitness(
-            aux.iaa_params,
-            robot,
-            aux.z_human,
-            aux.mask_human,
-            key,
-            iaa_config,
-            n_demos,
-            two_sided=two_sided,
-        )
+        return evaluation.evaluate(task, dt, simulate, reward, aux.gan, aux.layout, latents, key)
 
     return evaluate

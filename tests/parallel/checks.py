@@ -222,31 +222,36 @@ def check_tscem_mjx():
     print(f"tscem_mjx: fitness {fit.round(4).tolist()}")
 
 
-def check_tscem_plans():
-    """The sharded evaluation scores what the host loop executes: its first half
-    (`candidate_plans_traced`, what `make_mjx_evaluate` rolls out) run on a population sharded
-    over 8 devices gives the host loop's feasible plans and start joints
-    (`candidate_plans`, two jitted calls on one device): the plans within 1e-5 m / rad and the
-    start joints on the same branch (within 1e-4 rad)."""
+def _reachable_gan(steps):
+    """An untrained generator whose raw output is scattered around a reachable grasp pose
+    (the mean of a recorded G(v_init), tests/adapt/data): realistic plans. Around the random
+    default normaliser's unreachable poses the IK lands on clamped, rounding-sensitive
+    solutions (seen: 8-device and 1-device programs then differ by up to 0.8 m in the plans,
+    and the fitness by up to 35 %, `check_tscem_mjx`)."""
     from benchmarks.inversion import make_params
-    from cia_jax.adapt.candidates import candidate_plans, candidate_plans_traced
     from cia_jax.trajgan.data import Normalizer
     from cia_jax.trajgan.model import TrajGANConfig
 
-    steps, dt = 8, 0.04
-    # An untrained generator's raw output scattered around a reachable grasp pose (the mean
-    # of a recorded G(v_init), tests/adapt/data): realistic plans. Around the random default
-    # normaliser's unreachable poses the IK lands on clamped, rounding-sensitive solutions
-    # (seen: 8-device and 1-device programs then differ by up to 0.8 m in the plans).
     rec = Path(__file__).parents[1] / "adapt" / "data" / "grasp_trial2_generated.json"
     mean = np.asarray(json.loads(rec.read_text())["generated"], np.float32).mean(axis=0)
     mean[6] = 0.0
     std = np.asarray([0.02, 0.02, 0.02, 0.05, 0.05, 0.05, 1.0], np.float32)
     gan = make_params(TrajGANConfig.quick(steps=steps, tokens=steps))
-    gan = gan.replace(norm=Normalizer(mean=jnp.asarray(mean), std=jnp.asarray(std)))
+    return gan.replace(norm=Normalizer(mean=jnp.asarray(mean), std=jnp.asarray(std)))
+
+
+def check_tscem_plans():
+    """The evaluation's first stage, `candidate_plans`, traced in a program over a population
+    sharded on 8 devices, gives the host loop's feasible plans and start joints (the same
+    function run as two jitted calls on one device): plans within 1e-5 m / rad, start joints
+    on the same branch (within 1e-4 rad). No rollouts: the fast half of `tscem_evaluate`."""
+    from cia_jax.adapt.candidates import candidate_plans
+
+    steps, dt = 8, 0.04
+    gan = _reachable_gan(steps)
     latents = jax.random.normal(jax.random.key(3), (16, 8)) * 0.5
     m8 = mesh.make_mesh(8)
-    sharded = jax.jit(lambda g, v: candidate_plans_traced(g, v, dt))(
+    sharded = jax.jit(lambda g, v: candidate_plans(g, v, dt))(
         mesh.replicate(gan, m8), mesh.shard_batch(latents, m8)
     )
     assert len(sharded[1].sharding.device_set) == 8, sharded[1].sharding
@@ -257,6 +262,75 @@ def check_tscem_plans():
     print(
         f"tscem_plans: max plan diff {np.abs(np.asarray(sharded[1]) - np.asarray(plans)).max():.2e}"
     )
+
+
+def check_tscem_evaluate():
+    """The sharded TS-CEM scores the plans the host loop executes, with the host's fitness.
+
+    One population through the host loop's evaluation (`TrialRunner.evaluate`: jitted pieces
+    on one device, its `simulate` the host's batched MJX rollout) and through the sharded
+    iteration's (`make_mjx_evaluate` in `shard_map` over 8 devices, the same MJX rollout
+    traced): the same `G(v)` and feasible plans (1e-5), start joints (1e-4 rad), rollout tcp
+    (1e-4 m) and fitness (1e-4 absolute, the reward lies in [-4, 0]). Then one
+    `sharded_iteration`: the evaluation it returns is that of its own candidates (the host
+    evaluation of the re-asked candidates, same tolerances) and its elites are the top of
+    that fitness.
+    """
+    from benchmarks.common import random_priors
+    from cia_jax.adapt.evaluate import simulator
+    from cia_jax.adapt.host import AdaptConfig, Learned, TrialRunner
+    from cia_jax.adapt.reward import embed_batch
+    from cia_jax.align.model import IAAConfig, init_params
+    from cia_jax.sim import model as sim_model
+    from cia_jax.sim import scenes
+
+    steps, substeps, task = 8, 2, "grasp"
+    gan = _reachable_gan(steps)
+    iaa_cfg = IAAConfig(window=5, dim=16, heads=2, temporal_layers=1)
+    iaa = init_params(iaa_cfg, jax.random.key(4))
+    humans = jax.tree.map(jnp.asarray, random_priors(4, steps, seed=5))
+    z_h = embed_batch(iaa, humans, iaa_cfg)
+    layout = scenes.sample_layout(task, jax.random.key(7))
+    directions, v_init, _ = _problem(k=4)
+    learned = Learned(iaa, iaa_cfg, gan, directions, z_h, humans.mask)
+    simulate = simulator(task, substeps, "mjx")  # the host's batched MJX rollout
+    dt = substeps * sim_model.TIMESTEP
+    host = TrialRunner(
+        task, learned, AdaptConfig(n_demos=2), simulate, None, None, None, plan_dt=dt
+    )
+    aux = ptscem.MJXAux(gan, iaa, z_h, humans.mask, layout)
+    evaluate = ptscem.make_mjx_evaluate(task, substeps, iaa_cfg, n_demos=2)
+    m8 = mesh.make_mesh(8)
+    key = jax.random.key(11)
+
+    def compare(a, b, what):
+        for name, atol in (("generated", 1e-5), ("plans", 1e-5), ("starts", 1e-4)):
+            x, y = np.asarray(getattr(a, name)), np.asarray(getattr(b, name))
+            np.testing.assert_allclose(x, y, atol=atol, err_msg=f"{what} {name}")
+        x, y = np.asarray(a.priors.wrist_pos), np.asarray(b.priors.wrist_pos)
+        np.testing.assert_allclose(x, y, atol=1e-4, err_msg=f"{what} rollout tcp")
+        fa, fb = np.asarray(a.fitness), np.asarray(b.fitness)
+        assert np.isfinite(fa).all() and (fa <= 0).all() and (fa >= -4).all(), fa
+        np.testing.assert_allclose(fa, fb, rtol=0, atol=1e-4, err_msg=f"{what} fitness")
+        return np.abs(fa - fb).max()
+
+    latents = v_init[None] * 0.3 + 0.4 * jax.random.normal(jax.random.key(3), (16, 8))
+    sharded = ptscem.sharded_evaluate(evaluate, m8, aux, latents, key)
+    assert len(sharded.plans.sharding.device_set) == 8, sharded.plans.sharding
+    d_eval = compare(sharded, host.evaluate(latents, layout, key), "sharded_evaluate")
+
+    strategy = TSCEM(num_directions=4, popsize=16, num_elites=3)
+    state = strategy.init(directions, v_init * 0.3)
+    new, elites, elite_fit, met = ptscem.sharded_iteration(strategy, state, key, evaluate, m8, aux)
+    ev = met["evaluation"]
+    np.testing.assert_array_equal(np.asarray(met["fitness"]), np.asarray(ev.fitness))
+    cand = strategy.ask(state, jax.random.split(key)[0])[0]  # re-asked: within an ulp
+    d_iter = compare(ev, host.evaluate(cand, layout, jax.random.split(key)[1]), "iteration")
+    fit = np.asarray(ev.fitness)
+    order = np.argsort(-fit, kind="stable")[:3]
+    np.testing.assert_array_equal(np.asarray(elite_fit), fit[order])
+    np.testing.assert_allclose(np.asarray(elites), np.asarray(cand)[order], atol=1e-6)
+    print(f"tscem_evaluate: max fitness diff {d_eval:.2e} (same latents), {d_iter:.2e} (iteration)")
 
 
 # --- data-parallel training ----------------------------------------------------------------

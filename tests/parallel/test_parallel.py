@@ -19,7 +19,7 @@ import pytest
 
 HERE = Path(__file__).resolve().parent
 FAST = ["mesh", "tscem_synthetic", "tscem_plans", "checkpoint", "align_dp", "trajgan_dp"]
-SLOW = ["tscem_mjx", "align_dp_iaa", "align_epoch_dp", "trajgan_chunk_dp"]
+SLOW = ["tscem_evaluate", "tscem_mjx", "align_dp_iaa", "align_epoch_dp", "trajgan_chunk_dp"]
 
 
 def _run(names: list[str], tmp: Path, timeout: int) -> dict:
