@@ -67,10 +67,15 @@ class Scored:
     fitness: jax.Array
 
 
+_unwrap_batch = jax.jit(jax.vmap(unwrap_axis_angle))
+
+
 def unwrap_rotations(robot: Priors) -> Priors:
     """`robot` with its wrist rotations made continuous in time (`unwrap_axis_angle`, per row
-    of the batch), as the human priors the reward compares against are."""
-    return robot.replace(wrist_rot=jax.vmap(unwrap_axis_angle)(robot.wrist_rot))
+    of the batch), as the human priors the reward compares against are. Jitted: called
+    eagerly, its `lax.scan` compiled anew on every call (equal results, checked bit for bit
+    on recorded executions)."""
+    return robot.replace(wrist_rot=_unwrap_batch(robot.wrist_rot))
 
 
 def evaluate(

@@ -42,7 +42,7 @@ from cia_jax.adapt import evaluate as evaluation
 from cia_jax.adapt.reward import AlignmentReward
 from cia_jax.adapt.tscem import TSCEM, TSCEMState
 from cia_jax.align.model import IAAConfig
-from cia_jax.parallel.mesh import batch_sharding, check_divisible, mesh_axis, replicated
+from cia_jax.parallel.mesh import check_divisible, mesh_axis, replicated
 from cia_jax.sim import model as sim_model
 from cia_jax.sim import scenes
 from cia_jax.trajgan.train import TrajGANParams
@@ -196,38 +196,6 @@ def sharded_iteration(
     """
     check_divisible(strategy.popsize, mesh, "sharded_iteration popsize")
     return _sharded_jit(strategy, evaluate_fn, mesh)(state, key, aux)
-
-
-def _sharded_eval_impl(evaluate_fn, mesh, aux, latents, key):
-    axis = mesh_axis(mesh)
-    return jax.shard_map(
-        evaluate_fn,
-        mesh=mesh,
-        in_specs=(P(), P(axis), P()),
-        out_specs=P(axis),
-        check_vma=False,  # as in `_sharded_impl`
-    )(aux, latents, key)
-
-
-@functools.cache
-def _sharded_eval_jit(evaluate_fn: EvaluateFn, mesh: Mesh):
-    rep = replicated(mesh)
-    return jax.jit(
-        functools.partial(_sharded_eval_impl, evaluate_fn, mesh),
-        in_shardings=(rep, batch_sharding(mesh), rep),
-    )
-
-
-def sharded_evaluate(evaluate_fn: EvaluateFn, mesh: Mesh, aux, latents: jax.Array, key):
-    """`evaluate_fn(aux, latents, key)` with the population `latents [P, 8]` split over the
-    devices of `mesh`, as `sharded_iteration` evaluates its candidates (each device its
-    slice, `aux` and `key` replicated); the result stays sharded over the batch.
-
-    Raises:
-      ValueError: `P` is not divisible by the number of devices.
-    """
-    check_divisible(int(jnp.shape(latents)[0]), mesh, "sharded_evaluate latents")
-    return _sharded_eval_jit(evaluate_fn, mesh)(aux, latents, key)
 
 
 # --- the real evaluation: the host loop's, with MJX rollouts -------------------------------

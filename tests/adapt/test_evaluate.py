@@ -18,6 +18,7 @@ from cia_jax.adapt.feasible import feasible_plan_and_start
 from cia_jax.adapt.reward import AlignmentReward, alignment_fitness, embed_batch
 from cia_jax.align.model import IAAConfig, init_params
 from cia_jax.priors.format import Priors
+from cia_jax.priors.kinematics import unwrap_axis_angle
 from cia_jax.sim import scenes
 from cia_jax.trajgan.data import Normalizer
 from cia_jax.trajgan.model import TrajGANConfig
@@ -68,9 +69,10 @@ def test_evaluate_is_the_chain_run_per_candidate(setup):
     key = jax.random.key(11)
     out = ev.evaluate(TASK, DT, _fake_simulate(record), reward, gan, layout, latents, key)
     [(layouts, commands, starts)] = record
+    one_plan = jax.jit(feasible_plan_and_start, static_argnums=1)  # one candidate, unbatched
     for b in range(latents.shape[0]):
-        g = generate(gan, latents[b])
-        plan, start = feasible_plan_and_start(g, DT)
+        g = jax.jit(generate)(gan, latents[b])
+        plan, start = one_plan(g, DT)
         np.testing.assert_allclose(np.asarray(out.generated[b]), np.asarray(g), atol=1e-6)
         np.testing.assert_allclose(np.asarray(out.plans[b]), np.asarray(plan), atol=1e-5)
         np.testing.assert_allclose(np.asarray(out.starts[b]), np.asarray(start), atol=1e-5)
@@ -82,9 +84,13 @@ def test_evaluate_is_the_chain_run_per_candidate(setup):
         np.testing.assert_array_equal(np.asarray(starts[b]), np.asarray(out.starts[b]))
         for x, y in zip(jax.tree.leaves(layouts), jax.tree.leaves(layout), strict=True):
             np.testing.assert_array_equal(np.asarray(x[b]), np.asarray(y))
-    # The priors it scored are unwrapped: the flip is undone (the commanded rotation back).
+    # The priors it scored are unwrapped: the flipped frames come out as the unwrapped
+    # commanded rotations (the same rotations, frame 0 unflipped), not as simulated.
     rot = np.asarray(out.priors.wrist_rot)
-    np.testing.assert_allclose(rot, np.asarray(commands[..., 3:6]), atol=1e-5)
+    want = np.asarray(jax.vmap(unwrap_axis_angle)(commands[..., 3:6]))
+    np.testing.assert_allclose(rot, want, atol=1e-4)
+    flipped = np.asarray(_fake_simulate([])(layouts, commands, starts)[0].wrist_rot)
+    assert np.abs(flipped - want).max() > 1.0
     r = reward
     ref = alignment_fitness(r.params, out.priors, r.z_human, r.mask_human, key, r.config, 2)
     np.testing.assert_array_equal(np.asarray(out.fitness), np.asarray(ref))

@@ -152,3 +152,15 @@ def test_gemm_flop_counts_of_the_variants():
         assert gemm.flops(m, n, variant, d) == flops, variant
     with pytest.raises(ValueError, match="variant must be one of"):
         gemm.products(m, n, "cuda")
+
+
+@pytest.mark.slow
+def test_tscem_bench_runs_the_host_evaluation_without_recompiling():
+    """`benchmarks.tscem` at a tiny shape on the MuJoCo C twin: the host loop's evaluation
+    (`cia_jax.adapt.evaluate.evaluate`) inside, finite fitness, nothing compiled while timing
+    (the bench asserts it; a host piece recompiled per call would fail it)."""
+    from benchmarks import tscem
+
+    row = tscem.bench("grasp", 4, 8, 2, True, rounds=1, rollouts="c")
+    assert row["fitness_finite"] and row["jax_compiles_while_timing"] == 0
+    assert row["candidates_per_s"] > 0 and 0 < row["rollout_share"]

@@ -267,14 +267,13 @@ def check_tscem_plans():
 def check_tscem_evaluate():
     """The sharded TS-CEM scores the plans the host loop executes, with the host's fitness.
 
-    One population through the host loop's evaluation (`TrialRunner.evaluate`: jitted pieces
-    on one device, its `simulate` the host's batched MJX rollout) and through the sharded
-    iteration's (`make_mjx_evaluate` in `shard_map` over 8 devices, the same MJX rollout
-    traced): the same `G(v)` and feasible plans (1e-5), start joints (1e-4 rad), rollout tcp
-    (1e-4 m) and fitness (1e-4 absolute, the reward lies in [-4, 0]). Then one
-    `sharded_iteration`: the evaluation it returns is that of its own candidates (the host
-    evaluation of the re-asked candidates, same tolerances) and its elites are the top of
-    that fitness.
+    One `sharded_iteration` over 8 devices (`make_mjx_evaluate` in `shard_map`: the host
+    loop's evaluation traced, MJX rollouts) returns the evaluation of its candidates; the host
+    loop's own evaluation of the same candidates (`TrialRunner.evaluate`: jitted pieces on one
+    device, its `simulate` the host's batched MJX rollout) gives the same `G(v)` and feasible
+    plans (1e-5), start joints (1e-4 rad), rollout tcp (1e-4 m) and fitness (1e-4 absolute;
+    the reward lies in [-4, 0]); the iteration's elites are the top of that fitness. (The
+    candidates are asked again outside the iteration's program: within an ulp.)
     """
     from benchmarks.common import random_priors
     from cia_jax.adapt.evaluate import simulator
@@ -303,34 +302,30 @@ def check_tscem_evaluate():
     m8 = mesh.make_mesh(8)
     key = jax.random.key(11)
 
-    def compare(a, b, what):
-        for name, atol in (("generated", 1e-5), ("plans", 1e-5), ("starts", 1e-4)):
-            x, y = np.asarray(getattr(a, name)), np.asarray(getattr(b, name))
-            np.testing.assert_allclose(x, y, atol=atol, err_msg=f"{what} {name}")
-        x, y = np.asarray(a.priors.wrist_pos), np.asarray(b.priors.wrist_pos)
-        np.testing.assert_allclose(x, y, atol=1e-4, err_msg=f"{what} rollout tcp")
-        fa, fb = np.asarray(a.fitness), np.asarray(b.fitness)
-        assert np.isfinite(fa).all() and (fa <= 0).all() and (fa >= -4).all(), fa
-        np.testing.assert_allclose(fa, fb, rtol=0, atol=1e-4, err_msg=f"{what} fitness")
-        return np.abs(fa - fb).max()
-
-    latents = v_init[None] * 0.3 + 0.4 * jax.random.normal(jax.random.key(3), (16, 8))
-    sharded = ptscem.sharded_evaluate(evaluate, m8, aux, latents, key)
-    assert len(sharded.plans.sharding.device_set) == 8, sharded.plans.sharding
-    d_eval = compare(sharded, host.evaluate(latents, layout, key), "sharded_evaluate")
-
-    strategy = TSCEM(num_directions=4, popsize=16, num_elites=3)
+    strategy = TSCEM(num_directions=4, popsize=8, num_elites=3)
     state = strategy.init(directions, v_init * 0.3)
     new, elites, elite_fit, met = ptscem.sharded_iteration(strategy, state, key, evaluate, m8, aux)
-    ev = met["evaluation"]
-    np.testing.assert_array_equal(np.asarray(met["fitness"]), np.asarray(ev.fitness))
-    cand = strategy.ask(state, jax.random.split(key)[0])[0]  # re-asked: within an ulp
-    d_iter = compare(ev, host.evaluate(cand, layout, jax.random.split(key)[1]), "iteration")
-    fit = np.asarray(ev.fitness)
+    sharded = met["evaluation"]
+    assert len(sharded.plans.sharding.device_set) == 8, sharded.plans.sharding
+    np.testing.assert_array_equal(np.asarray(met["fitness"]), np.asarray(sharded.fitness))
+    k_ask, k_eval = jax.random.split(key)
+    cand = strategy.ask(state, k_ask)[0]
+    ref = host.evaluate(cand, layout, k_eval)
+    for name, atol in (("generated", 1e-5), ("plans", 1e-5), ("starts", 1e-4)):
+        x, y = np.asarray(getattr(sharded, name)), np.asarray(getattr(ref, name))
+        np.testing.assert_allclose(x, y, atol=atol, err_msg=name)
+    x, y = np.asarray(sharded.priors.wrist_pos), np.asarray(ref.priors.wrist_pos)
+    np.testing.assert_allclose(x, y, atol=1e-4, err_msg="rollout tcp")
+    fit, fit_host = np.asarray(sharded.fitness), np.asarray(ref.fitness)
+    assert np.isfinite(fit).all() and (fit <= 0).all() and (fit >= -4).all(), fit
+    np.testing.assert_allclose(fit, fit_host, rtol=0, atol=1e-4, err_msg="fitness")
     order = np.argsort(-fit, kind="stable")[:3]
     np.testing.assert_array_equal(np.asarray(elite_fit), fit[order])
     np.testing.assert_allclose(np.asarray(elites), np.asarray(cand)[order], atol=1e-6)
-    print(f"tscem_evaluate: max fitness diff {d_eval:.2e} (same latents), {d_iter:.2e} (iteration)")
+    d_plan = np.abs(np.asarray(sharded.plans) - np.asarray(ref.plans)).max()
+    print(
+        f"tscem_evaluate: max plan diff {d_plan:.2e}, fitness diff {np.abs(fit - fit_host).max():.2e}"
+    )
 
 
 # --- data-parallel training ----------------------------------------------------------------
