@@ -6,8 +6,8 @@
    one device would (the draw is a few hundred numbers; it is not worth splitting);
 2. `shard_map`: device `d` evaluates its slice `P / n` of the candidates where they live
    (with `make_mjx_evaluate`: the host loop's evaluation `cia_jax.adapt.evaluate.evaluate`
-   with MJX rollouts: TrajGAN generate, feasible plans, rollout, IAAformer reward), keeps its local
-   top `m = min(num_elites, P / n)` by fitness, and only these are `all_gather`ed;
+   with MJX rollouts: TrajGAN generate, feasible plans, rollout, IAAformer reward), keeps
+   its local top `m = min(num_elites, P / n)` by fitness, and only these are `all_gather`ed;
 3. `TSCEM.tell` on the `n * m` gathered local winners. Every global elite is among its own
    device's top `m`: an element outside it is beaten by `m` others on its device, which for
    `m = num_elites` excludes it from the global top `num_elites` (for `m = P / n` every
@@ -19,8 +19,8 @@
 `evaluate_fn(aux, latents [B_local, 8], key) -> fitness [B_local]` (higher is better;
 non-finite ranks last), or a pytree with a `fitness` field (`cia_jax.adapt.evaluate.Scored`:
 the plans, priors and fitness), which then comes back in `metrics["evaluation"]`, batched
-over the `P` candidates and sharded like them. Departure from the issue's sketch `latents -> fitness`: the function
-also takes `aux`, a replicated pytree of everything it reads (network weights, human
+over the `P` candidates and sharded like them. Departure from the issue's sketch `latents ->
+fitness`: the function also takes `aux`, a replicated pytree of everything it reads (network weights, human
 embeddings, the scene layout), so that weights are arguments of the compiled program rather
 than constants baked into it, and `key`, replicated, so that a reward that draws randomness
 (`alignment_fitness` picks demonstrations) draws the same on every device.
