@@ -1,10 +1,90 @@
-"""Per-task configs (`get_config(task, quick)`), flax-examples style."""
+"""Per-task configs (`get_config(task, quick)`), flax-examples style: one frozen, nested record.
+
+`RunConfig` holds every setting of `python -m experiments.run TASK`, each under one name in one
+sub-config, with one default: `data`, `align`, `gan`, `sim`, `adapt` (the library's own
+`cia_jax.adapt.config.AdaptConfig`) and `hardware` (which robot adapter executes, where it is,
+how its camera is calibrated). `to_dict` / `from_dict` are its JSON form (the workdir's
+`config.json`, `results.json`'s "config"); `from_dict` accepts exactly the fields of this
+version and refuses anything else, the old flat form included, with a one-line `ConfigError`.
+Nothing here imports JAX: the CLI builds and checks the config before any slow import.
+"""
 
 from __future__ import annotations
 
+import argparse
 import dataclasses
+import json
+import typing
+from pathlib import Path
 
+from cia_jax.adapt.config import REWARDS, AdaptConfig
 from cia_jax.tasks import TASKS, check_task
+
+HARDWARE = ("sim", "realman", "dry-run")
+ROLLOUTS = ("auto", "mjx", "c")
+CAMERA_KEYS = ("fx", "fy", "cx", "cy", "width", "height")
+
+
+class ConfigError(ValueError):
+    """A config (stored or from flags) that this version cannot use (one-line message)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class DataConfig:
+    """Preprocessing: the human demonstrations."""
+
+    videos: int = 96  # synthetic human demonstrations generated when --data is not given
+
+
+@dataclasses.dataclass(frozen=True)
+class AlignConfig:
+    """Contrast: the IAAformer."""
+
+    # 600 steps: the reward ranks executions by success (within-trial ROC AUC 0.77 default
+    # model, 0.93 quick model; 60 steps: 0.30, i.e. worse than chance; see README, "Adapt").
+    train_steps: int = 600
+
+
+@dataclasses.dataclass(frozen=True)
+class GANConfig:
+    """Imitate: TrajGAN and its semantic directions."""
+
+    train_steps: int = 3000
+    traj_steps: int = 64  # rows of a generated trajectory
+    directions: int = 6  # K semantic directions
+
+
+@dataclasses.dataclass(frozen=True)
+class SimConfig:
+    """The simulator the candidates are rolled out in."""
+
+    substeps: int = 20  # physics steps (4 ms) per trajectory step: 64 steps = 5.1 s
+    # where TS-CEM rolls its candidates out: "mjx" (batched), "c" (MuJoCo C one by one) or
+    # "auto" (MJX on a GPU, MuJoCo C on a CPU, where it is ~20x faster)
+    rollouts: str = "auto"
+
+    def __post_init__(self):
+        if self.rollouts not in ROLLOUTS:
+            raise ConfigError(f"sim.rollouts '{self.rollouts}'; valid: {', '.join(ROLLOUTS)}")
+
+
+@dataclasses.dataclass(frozen=True)
+class HardwareConfig:
+    """The robot adapter of the elite executions."""
+
+    kind: str = "sim"  # "sim" (simulated robot), "realman" (the RM65), "dry-run" (its sim mode)
+    ip: str = "192.168.1.18"  # the Realman controller's address
+    port: int = 8080
+    # The real arm's recording camera, calibrated (`--camera FILE.json`): eye (3, metres,
+    # anchor frame), world-to-camera rotation rows (9; x right, y down, z forward), fx, fy,
+    # cx, cy (pixels), width, height (pixels). Empty: the scene's nominal recording camera.
+    camera: tuple = ()
+
+    def __post_init__(self):
+        if self.kind not in HARDWARE:
+            raise ConfigError(f"hardware.kind '{self.kind}'; valid: {', '.join(HARDWARE)}")
+        if len(self.camera) not in (0, 18):
+            raise ConfigError(f"hardware.camera: 18 numbers or none, got {len(self.camera)}")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -12,46 +92,258 @@ class RunConfig:
     """Everything `python -m experiments.run TASK` does, in one frozen record (saved as JSON)."""
 
     task: str
-    seed: int = 0
-    n_videos: int = 96  # synthetic human demonstrations generated when --data is not given
-    # Contrast (IAAformer)
-    # 600 steps: the reward ranks executions by success (within-trial ROC AUC 0.77 default
-    # model, 0.93 quick model; 60 steps: 0.30, i.e. worse than chance; see README, "Adapt").
-    align_steps: int = 600
-    align_batch: int = 8
-    # Imitate (TrajGAN)
-    gan_steps: int = 3000
-    traj_steps: int = 64
-    directions: int = 6  # K semantic directions
-    substeps: int = 20  # physics steps (4 ms) per trajectory step: 64 steps = 5.1 s
-    # Adapt
-    # candidates rolled out per iteration (CPU-sized; 1024 on a GPU)
-    cem_population: int = 64
-    cem_executions: int = 20  # elite candidates sent to the robot per iteration (paper: 20)
-    cem_elites: int = 5
-    cem_iterations: int = 2
-    trials: int = 30
-    reward_demos: int = 4  # human demonstrations the reward is averaged over
-    # "two_sided": robot -> human and human -> robot nearest-neighbour distances averaged
-    # (coverage of the demonstration's phases); "one_sided": the paper's Eq. reward.
-    reward: str = "two_sided"
-    # The real arm's recording camera, calibrated (`--camera FILE.json`): eye (3, metres,
-    # anchor frame), world-to-camera rotation rows (9; x right, y down, z forward), fx, fy,
-    # cx, cy (pixels), width, height (pixels). Empty: the scene's nominal recording camera.
-    camera_calibration: tuple = ()
+    seed: int = 0  # the root of every random stream (`cia_jax.seeds`)
     quick: bool = False
+    trials: int = 30  # evaluation trials (novel layouts)
+    data: DataConfig = DataConfig()
+    align: AlignConfig = AlignConfig()
+    gan: GANConfig = GANConfig()
+    sim: SimConfig = SimConfig()
+    adapt: AdaptConfig = AdaptConfig()
+    hardware: HardwareConfig = HardwareConfig()
 
 
 def get_config(task: str, quick: bool = False) -> RunConfig:
     """The default config of `task`; `quick=True` shrinks every stage to run in minutes."""
     check_task(task)
     cfg = RunConfig(task=task)
-    if quick:
-        cfg = dataclasses.replace(
-            cfg, n_videos=32, align_steps=300, gan_steps=1200, cem_population=32, cem_executions=6,
-            cem_elites=3, trials=4, reward_demos=4, quick=True,
-        )  # fmt: skip
-    return cfg
+    if not quick:
+        return cfg
+    adapt = dataclasses.replace(cfg.adapt, population=32, executions=6, elites=3)
+    return dataclasses.replace(
+        cfg,
+        quick=True,
+        trials=4,
+        data=DataConfig(videos=32),
+        align=AlignConfig(train_steps=300),
+        gan=dataclasses.replace(cfg.gan, train_steps=1200),
+        adapt=adapt,
+    )
 
 
-__all__ = ["RunConfig", "get_config", "TASKS"]
+def replace(cfg, **changes):
+    """`cfg` with dotted fields replaced: `replace(cfg, **{"adapt.population": 8, "trials": 1})`."""
+    nested: dict[str, dict] = {}
+    flat = {}
+    for name, value in changes.items():
+        head, _, rest = name.partition(".")
+        if rest:
+            nested.setdefault(head, {})[rest] = value
+        else:
+            flat[name] = value
+    for head, sub in nested.items():
+        flat[head] = replace(getattr(cfg, head), **sub)
+    return dataclasses.replace(cfg, **flat)
+
+
+def to_dict(cfg: RunConfig) -> dict:
+    """The JSON form of `cfg` (nested dicts; `from_dict` reads it back to an equal config)."""
+    return json.loads(json.dumps(dataclasses.asdict(cfg)))
+
+
+def from_dict(d, where: str = "config", cls=RunConfig):
+    """The config a `to_dict` wrote; `ConfigError` naming `where` and the field otherwise.
+
+    Every field of this version must be present, and nothing else: a stored config of the old
+    flat form (`cem_population`, `n_videos`, ... at the top) is refused, not repaired.
+    """
+    if not isinstance(d, dict):
+        raise ConfigError(f"{where}: expected an object of {cls.__name__} fields, got {d!r:.60}")
+    hints = typing.get_type_hints(cls)
+    names = [f.name for f in dataclasses.fields(cls)]
+    for k in d:
+        if k not in names:
+            raise ConfigError(
+                f"{where}: field '{k}' is not a field of {cls.__name__} (a config of the old flat "
+                f"form, or of another version); start a fresh --workdir or use --force-new"
+            )
+    kwargs = {}
+    for name in names:
+        if name not in d:
+            raise ConfigError(f"{where}: field '{name}' of {cls.__name__} is missing")
+        hint, value = hints[name], d[name]
+        if dataclasses.is_dataclass(hint):
+            kwargs[name] = from_dict(value, f"{where}: {name}", hint)
+        elif hint is tuple and isinstance(value, list):
+            kwargs[name] = tuple(value)
+        else:
+            kwargs[name] = value
+    try:
+        return cls(**kwargs)
+    except (ValueError, TypeError) as e:
+        raise ConfigError(f"{where}: {e}") from None
+
+
+def load_camera(path: Path) -> tuple:
+    """The 18 numbers of `HardwareConfig.camera` from a calibration JSON file (`--camera`):
+    eye [3] (m, robot origin frame), world_to_cam [3][3], fx, fy, cx, cy, width, height (px)."""
+    try:
+        c = json.loads(Path(path).read_text())
+        rot = [x for row in c["world_to_cam"] for x in row]
+        if len(c["eye"]) != 3 or len(rot) != 9:
+            raise ValueError("eye must have 3 numbers and world_to_cam 3 x 3")
+        return tuple(float(x) for x in (*c["eye"], *rot, *(c[k] for k in CAMERA_KEYS)))
+    except (OSError, ValueError, KeyError, TypeError) as e:
+        raise ConfigError(f"--camera {path}: {type(e).__name__}: {e}") from None
+
+
+STAGES = ("priors", "learn", "adapt")
+
+
+def parser(
+    prog: str = "python -m experiments.run", description: str = ""
+) -> argparse.ArgumentParser:
+    """The flags of `experiments.run`: a config (`from_flags`) and how to run it."""
+    d = RunConfig(task="grasp")
+    ap = argparse.ArgumentParser(prog=prog, description=description)
+    add = ap.add_argument
+    add("task", help=f"task to learn, one of: {', '.join(TASKS)}")
+    add(
+        "--workdir",
+        type=Path,
+        default=None,
+        help="where checkpoints, logs and results go (default runs/TASK)",
+    )
+    add(
+        "--seed",
+        type=int,
+        default=None,
+        help=f"root seed of every random stream (default {d.seed})",
+    )
+    add("--quick", action="store_true", help="a tiny config that runs end to end in minutes")
+    add(
+        "--data",
+        type=Path,
+        default=None,
+        help="folder of priors .npz files to use instead of generated demonstrations",
+    )
+    add(
+        "--hardware",
+        choices=HARDWARE,
+        default=None,
+        help=f"hardware.kind: robot adapter of the elite executions (default {d.hardware.kind}: the simulated robot)",
+    )
+    add(
+        "--robot-ip",
+        default=None,
+        help=f"hardware.ip: Realman controller address (default {d.hardware.ip})",
+    )
+    add(
+        "--robot-port",
+        type=int,
+        default=None,
+        help=f"hardware.port: Realman controller port (default {d.hardware.port})",
+    )
+    add(
+        "--camera",
+        type=Path,
+        default=None,
+        help="hardware.camera: JSON calibration of the real arm's recording camera: eye [3] (m, robot "
+        "origin frame), world_to_cam [3][3] (rows x right, y down, z forward), fx, fy, cx, cy, width, "
+        "height (px)",
+    )
+    add(
+        "--reward",
+        choices=REWARDS,
+        default=None,
+        help="adapt.reward: alignment reward, two_sided (default; robot->human and human->robot) or "
+        "one_sided (the paper's Eq. reward)",
+    )
+    add(
+        "--trials",
+        type=int,
+        default=None,
+        help=f"trials: evaluation trials (default {d.trials}; --quick {get_config('grasp', True).trials})",
+    )
+    add(
+        "--population",
+        type=int,
+        default=None,
+        help=f"adapt.population: TS-CEM candidates rolled out per iteration (default {d.adapt.population}; "
+        f"use 1024 on a GPU)",
+    )
+    add(
+        "--rollouts",
+        choices=ROLLOUTS,
+        default=None,
+        help="sim.rollouts: where TS-CEM rolls its candidates out: batched MJX, or MuJoCo C one by one "
+        "(default auto: MJX on a GPU, MuJoCo C on a CPU, where it is ~20x faster)",
+    )
+    add(
+        "--force-new",
+        action="store_true",
+        help="the workdir holds a run of another config: move it aside (WORKDIR.old-TIMESTAMP) and start "
+        "afresh (without it such a workdir is refused)",
+    )
+    add(
+        "--no-video",
+        action="store_true",
+        help="skip the execution videos (WORKDIR/videos/*.mp4; the report still is written)",
+    )
+    add(
+        "--stages",
+        default="all",
+        help=f"comma list of stages to run: {','.join(STAGES)} (default all)",
+    )
+    return ap
+
+
+def from_flags(args: argparse.Namespace) -> RunConfig:
+    """The config the flags of `parser` name: `get_config(task, quick)` with every flag given
+    applied; `ConfigError` (one line, naming the flag) for a bad value."""
+    if args.task not in TASKS:
+        raise ConfigError(f"unknown task '{args.task}'; valid tasks: {', '.join(TASKS)}")
+    cfg = get_config(args.task, args.quick)
+    if args.trials is not None and args.trials < 1:
+        raise ConfigError(f"--trials must be >= 1, got {args.trials}")
+    if args.population is not None and args.population < cfg.adapt.executions:
+        raise ConfigError(
+            f"--population must be >= {cfg.adapt.executions} (the executions per iteration), "
+            f"got {args.population}"
+        )
+    flags = {
+        "seed": args.seed,
+        "trials": args.trials,
+        "adapt.population": args.population,
+        "adapt.reward": args.reward,
+        "sim.rollouts": args.rollouts,
+        "hardware.kind": args.hardware,
+        "hardware.ip": args.robot_ip,
+        "hardware.port": args.robot_port,
+        "hardware.camera": None if args.camera is None else load_camera(args.camera),
+    }
+    return replace(cfg, **{k: v for k, v in flags.items() if v is not None})
+
+
+def parse_stages(text: str) -> set:
+    """`--stages`: "all" or a comma list of `STAGES`."""
+    stages = set(STAGES) if text == "all" else {s.strip() for s in text.split(",")}
+    bad = stages - set(STAGES)
+    if bad:
+        raise ConfigError(f"--stages: unknown stage(s) {sorted(bad)}; valid: {', '.join(STAGES)}")
+    return stages
+
+
+__all__ = [
+    "RunConfig",
+    "DataConfig",
+    "AlignConfig",
+    "GANConfig",
+    "SimConfig",
+    "HardwareConfig",
+    "AdaptConfig",
+    "ConfigError",
+    "get_config",
+    "replace",
+    "to_dict",
+    "from_dict",
+    "load_camera",
+    "parser",
+    "from_flags",
+    "parse_stages",
+    "STAGES",
+    "TASKS",
+    "REWARDS",
+    "HARDWARE",
+    "ROLLOUTS",
+]

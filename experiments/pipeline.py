@@ -2,8 +2,8 @@
 
 learn: IAAformer (`cia_jax.align.train`), TrajGAN (`cia_jax.trajgan.train`), semantic
 directions; each resumes from / reuses its checkpoint in the workdir.
-adapt: `cia_jax.adapt.host.TrialRunner` over `trials` novel layouts (a seed stream disjoint
-from the demonstrations'), on the chosen hardware adapter; results as JSON, Markdown, PNG.
+adapt: `experiments.trials.run_trials` over `trials` novel layouts (a seed stream disjoint
+from the demonstrations'), on the config's hardware adapter; results as JSON, Markdown, PNG.
 """
 
 from __future__ import annotations
@@ -17,13 +17,49 @@ from pathlib import Path
 import jax
 import numpy as np
 
+from cia_jax import seeds
+from experiments import configs
 from experiments.workdir import check_stage_config
-
-NOVEL_SEED_OFFSET = 1_000_003  # layouts of evaluation trials never come from the demo seeds
 
 
 def _say(msg: str) -> None:
     print(msg, flush=True)
+
+
+def load_or_generate_priors(cfg, data: Path | None) -> tuple[list, str]:
+    """The task's human priors: every file of `data` validated first, else generated."""
+    from cia_jax.priors.format import PriorsError, load_folder
+
+    if data is not None:
+        priors, metas, paths = load_folder(data)
+        tasks = {m.get("task") for m in metas if "task" in m}
+        if tasks and tasks != {cfg.task}:
+            raise PriorsError(
+                f"{data}: key 'task': files are for {sorted(tasks)}, not '{cfg.task}'"
+            )
+        return priors, f"{len(paths)} files from {data}"
+    from cia_jax.priors.synthetic import generate_videos
+
+    n, seed = cfg.data.videos, seeds.stream_seed(cfg.seed, "data")
+    return generate_videos(cfg.task, n, seed), f"{n} synthetic demonstrations (seed {seed})"
+
+
+def summarize(priors: list) -> str:
+    lengths = np.array([p.length for p in priors])
+    contact = np.array([float(np.asarray(p.contact).mean()) for p in priors])
+    reach = np.array([float(np.linalg.norm(np.asarray(p.wrist_pos), axis=1).max()) for p in priors])
+    return (
+        f"videos {len(priors)}, frames {lengths.min()}-{lengths.max()} (mean {lengths.mean():.0f}), "
+        f"contact fraction {contact.mean():.2f}, max wrist distance from anchor {reach.max():.2f} m"
+    )
+
+
+def enable_compilation_cache() -> None:
+    """Persistent XLA cache: MJX and the generators compile slowly on a laptop CPU; a second
+    run of the same config compiles nothing (override the folder with JAX_COMPILATION_CACHE_DIR)."""
+    path = os.environ.get("JAX_COMPILATION_CACHE_DIR", os.path.expanduser("~/.cache/cia_jax/xla"))
+    jax.config.update("jax_compilation_cache_dir", path)
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
 
 
 def priors_stage(cfg, priors: list, workdir: Path) -> dict:
@@ -52,8 +88,9 @@ def iaaformer_stage(cfg, priors: list, workdir: Path):
     from cia_jax.align import peers
     from cia_jax.align import train as align_train
 
-    acfg = align_train.get_config(quick=cfg.quick, task=cfg.task, seed=cfg.seed)
-    acfg = dataclasses.replace(acfg, epochs=max(1, cfg.align_steps // acfg.steps_per_epoch))
+    seed = seeds.stream_seed(cfg.seed, "align")
+    acfg = align_train.get_config(quick=cfg.quick, task=cfg.task, seed=seed)
+    acfg = dataclasses.replace(acfg, epochs=max(1, cfg.align.train_steps // acfg.steps_per_epoch))
     _say(
         f"[learn] IAAformer: {acfg.epochs} epochs x {acfg.steps_per_epoch} steps on {len(priors)} videos"
     )
@@ -76,114 +113,85 @@ def learn_stage(cfg, priors: list, workdir: Path):
     t0 = time.time()
     iaa_params, mcfg = iaaformer_stage(cfg, priors, workdir)
     t1 = time.time()
+    steps = cfg.gan.traj_steps
     gcfg = (
-        TrajGANConfig.quick(num_steps=cfg.gan_steps)
+        TrajGANConfig.quick(num_steps=cfg.gan.train_steps)
         if cfg.quick
-        else TrajGANConfig(num_steps=cfg.gan_steps)
+        else TrajGANConfig(num_steps=cfg.gan.train_steps)
     )
-    gcfg = dataclasses.replace(gcfg, steps=cfg.traj_steps)
-    data = trajectories_from_priors(priors, cfg.traj_steps)
+    gcfg = dataclasses.replace(gcfg, steps=steps)
+    data = trajectories_from_priors(priors, steps)
     _say(
-        f"[learn] TrajGAN: {gcfg.num_steps} steps on {data.shape[0]} trajectories of {cfg.traj_steps} steps"
+        f"[learn] TrajGAN: {gcfg.num_steps} steps on {data.shape[0]} trajectories of {steps} steps"
     )
     check_stage_config(workdir / "trajgan" / "config.json", gan_config_dict(gcfg), "TrajGAN")
     from experiments import curves
 
     on_chunk = curves.TrajGANCurves(
-        workdir / "trajgan" / "metrics.jsonl", gcfg, data, jax.random.PRNGKey(cfg.seed + 2)
+        workdir / "trajgan" / "metrics.jsonl",
+        gcfg,
+        data,
+        seeds.stream_key(cfg.seed, "trajgan_curves"),
     )
-    gan = train_gan(
-        gcfg, data, jax.random.PRNGKey(cfg.seed + 1), workdir=workdir / "trajgan", on_chunk=on_chunk
-    )
+    key = seeds.stream_key(cfg.seed, "trajgan")
+    gan = train_gan(gcfg, data, key, workdir=workdir / "trajgan", on_chunk=on_chunk)
     curves.write_tensorboard(workdir)
-    dirs = tdir.semantic_directions(tdir.fc_matrix(gan), cfg.directions)
+    dirs = tdir.semantic_directions(tdir.fc_matrix(gan), cfg.gan.directions)
     batch = pad_batch(priors)
     z = embed_batch(iaa_params, batch, mcfg)
     t2 = time.time()
-    learned = Learned(iaa_params=iaa_params, iaa_config=mcfg, gan_params=gan, directions=dirs, z_human=z,
-                      mask_human=batch.mask)  # fmt: skip
+    learned = Learned(
+        iaa_params=iaa_params,
+        iaa_config=mcfg,
+        gan_params=gan,
+        directions=dirs,
+        z_human=z,
+        mask_human=batch.mask,
+    )
     return learned, {"iaaformer_s": t1 - t0, "trajgan_s": t2 - t1}
 
 
-def make_adapter(args, cfg, steps_dt: float):
-    """The hardware adapter named by `--hardware`."""
-    if args.hardware == "sim":
+def make_adapter(cfg):
+    """The robot adapter of `cfg.hardware` (the simulated robot, or the Realman RM65)."""
+    from experiments.trials import plan_dt
+
+    hw = cfg.hardware
+    if hw.kind == "sim":
         from cia_jax.hardware.sim_robot import SimRobot
 
-        return SimRobot(cfg.task, substeps=cfg.substeps, seed=cfg.seed)
+        return SimRobot(
+            cfg.task, substeps=cfg.sim.substeps, seed=seeds.stream_seed(cfg.seed, "robot")
+        )
     from cia_jax.hardware.realman import RealmanRM65
     from cia_jax.priors.camera import from_calibration
 
     cam = None
-    if cfg.camera_calibration:
-        c = [float(x) for x in cfg.camera_calibration]
+    if hw.camera:
+        c = [float(x) for x in hw.camera]
         cam = from_calibration(c[0:3], c[3:12], *c[12:18])
     else:
-        _say("[adapt] no --camera calibration: the real arm's priors are projected through the "
-             "scene's nominal recording camera")  # fmt: skip
+        _say(
+            "[adapt] no --camera calibration: the real arm's priors are projected through the "
+            "scene's nominal recording camera"
+        )
     return RealmanRM65(
-        ip=args.robot_ip, port=args.robot_port, dry_run=args.hardware == "dry-run", traj_dt=steps_dt,
-        camera=cam,
-    )  # fmt: skip
+        ip=hw.ip, port=hw.port, dry_run=hw.kind == "dry-run", traj_dt=plan_dt(cfg), camera=cam
+    )
 
 
-def adapt_stage(cfg, learned, workdir: Path, args, on_trial=None) -> dict:
-    """All trials; returns the per-trial rows. `on_trial(partial)` is called after each trial
-    with the same dict (so results on disk stay current during a long run)."""
-    from cia_jax.adapt.host import AdaptConfig, TrialRunner
-    from cia_jax.adapt.log import ExecutionLog
-    from cia_jax.priors.synthetic import contact_tcp
-    from cia_jax.sim import model as sim_model
-    from cia_jax.sim import scenes
-    from cia_jax.sim.rollout import default_rollouts, make_batched_simulator
+def adapt_stage(cfg, learned, workdir: Path, on_trial=None) -> dict:
+    """All trials on the config's adapter (`experiments.trials.run_trials`); returns the
+    per-trial rows. `on_trial(partial)` is called after each trial with the same dict (so
+    results on disk stay current during a long run)."""
+    from experiments.trials import run_trials
 
-    acfg = AdaptConfig(population=cfg.cem_population, executions=cfg.cem_executions, elites=cfg.cem_elites,
-                       iterations=cfg.cem_iterations, directions=cfg.directions, n_demos=cfg.reward_demos,
-                       reward=cfg.reward)  # fmt: skip
-    rollouts = getattr(args, "rollouts", "auto")
-    kind = default_rollouts() if rollouts == "auto" else rollouts
-    _say(f"[adapt] candidates are rolled out in {'MJX (batched)' if kind == 'mjx' else 'MuJoCo C'}"
-         f" on {jax.default_backend()}")  # fmt: skip
-    batched = make_batched_simulator(cfg.task, cfg.traj_steps, cfg.substeps, kind)
-
-    def simulate(layouts, trajs, starts=None):
-        res = batched(layouts, trajs, starts)
-        return res.priors, res.success
-
-    log = ExecutionLog(workdir / "executions.jsonl")
-    if len(log):
-        _say(f"[adapt] resuming: {len(log)} executions already recorded in {log.path}")
-    dt = cfg.substeps * sim_model.TIMESTEP
-    adapter = make_adapter(args, cfg, dt)
-    runner = TrialRunner(cfg.task, learned, acfg, simulate, adapter, lambda lay: contact_tcp(cfg.task, lay), log, _say,
-                         plan_dt=dt)  # fmt: skip
-    rows = []
-    t0 = time.time()
-    novel = jax.random.PRNGKey(cfg.seed + NOVEL_SEED_OFFSET)
-    with adapter:
-        for trial in range(cfg.trials):
-            layout = scenes.sample_layout(cfg.task, jax.random.fold_in(novel, trial))
-            row = runner.run_trial(trial, layout, jax.random.PRNGKey(cfg.seed + 7))
-            rows.append(row)
-            done = trial + 1
-            eta = (time.time() - t0) / done * (cfg.trials - done)
-            rates = {k: np.mean([r[k] for r in rows]) for k in runner.row_names()}
-            _say(f"[adapt] trial {done}/{cfg.trials}: " + ", ".join(f"{k} {v:.2f}" for k, v in rates.items())
-                 + f" (ETA {eta:.0f} s)")  # fmt: skip
-            if on_trial is not None and done < cfg.trials:
-                on_trial({"rows": rows, "row_names": runner.row_names(), "adapt_s": time.time() - t0,
-                          "rollouts": kind})  # fmt: skip
-    return {
-        "rows": rows,
-        "row_names": runner.row_names(),
-        "adapt_s": time.time() - t0,
-        "rollouts": kind,
-    }
+    adapter = make_adapter(cfg)
+    return run_trials(
+        cfg, learned, adapter, workdir / "executions.jsonl", on_trial=on_trial, say=_say
+    )
 
 
-def write_results(
-    cfg, workdir: Path, adapt: dict, times: dict, hardware: str, complete: bool = True
-) -> dict:
+def write_results(cfg, workdir: Path, adapt: dict, times: dict, complete: bool = True) -> dict:
     """`results.json` (fsynced), `results.md` and `results.png` in the workdir (each atomically replaced;
     `complete` is False while trials are still running)."""
     rows, names = adapt["rows"], adapt["row_names"]
@@ -192,13 +200,13 @@ def write_results(
         "task": cfg.task,
         "trials": len(rows),
         "complete": complete,
-        "hardware": hardware,
+        "hardware": cfg.hardware.kind,
         "rollouts": adapt.get("rollouts"),
         "success_rate": rates,
         "wall_time_s": {k: round(v, 1) for k, v in times.items()},
         "inversion_rejected": int(sum(bool(r.get("rejected")) for r in rows)),
         "per_trial": rows,
-        "config": dataclasses.asdict(cfg),
+        "config": configs.to_dict(cfg),
     }
     tmp = workdir / "results.json.tmp"
     with tmp.open("w") as f:  # durable before it replaces the last complete results
@@ -231,7 +239,11 @@ def write_results(
         list(rates.values()),
         color=["#999", "#69c", "#36a"][: len(rates)],
     )
-    ax.set(ylim=(0, 1), ylabel="success rate", title=f"{cfg.task}: {len(rows)} trials ({hardware})")
+    ax.set(
+        ylim=(0, 1),
+        ylabel="success rate",
+        title=f"{cfg.task}: {len(rows)} trials ({cfg.hardware.kind})",
+    )
     for i, v in enumerate(rates.values()):
         ax.text(i, v + 0.02, f"{v:.2f}", ha="center")
     fig.tight_layout()
@@ -241,8 +253,9 @@ def write_results(
     return out
 
 
-def run(cfg, priors: list, workdir: Path, stages: set, args, t_start: float) -> int:
-    """Runs the requested stages; returns the process exit code."""
+def run(cfg, priors: list, workdir: Path, stages: set, t_start: float, video: bool = True) -> int:
+    """Runs the requested stages of `cfg` on `priors`; returns the process exit code. `video`:
+    render the execution videos after the adapt stage."""
     times = {"priors_s": time.time() - t_start}
     priors_stage(cfg, priors, workdir)
     if "learn" not in stages and "adapt" not in stages:
@@ -253,27 +266,39 @@ def run(cfg, priors: list, workdir: Path, stages: set, args, t_start: float) -> 
     if "adapt" in stages:
 
         def partial(a):
-            write_results(
-                cfg, workdir, a, {**times, "adapt_s": a["adapt_s"]}, args.hardware, complete=False
-            )
+            write_results(cfg, workdir, a, {**times, "adapt_s": a["adapt_s"]}, complete=False)
 
-        adapt = adapt_stage(cfg, learned, workdir, args, on_trial=partial)
+        adapt = adapt_stage(cfg, learned, workdir, on_trial=partial)
         times["adapt_s"] = adapt["adapt_s"]
-        if not getattr(args, "no_video", False):
-            from experiments import video
+        if video:
+            from experiments import video as video_mod
 
-            times["video_s"] = video.write_videos(
-                cfg, workdir, learned, priors, args.hardware, _say
+            times["video_s"] = video_mod.write_videos(
+                cfg, workdir, learned, priors, cfg.hardware.kind, _say
             )
         times["total_s"] = time.time() - t_start
-        res = write_results(cfg, workdir, adapt, times, args.hardware)
+        res = write_results(cfg, workdir, adapt, times)
         from experiments import report
 
         report.write_report(workdir, _say)
-        _say("[results] " + ", ".join(f"{k} {v:.2f}" for k, v in res["success_rate"].items())
-             + f" over {res['trials']} trials; {workdir / 'results.json'}")  # fmt: skip
+        _say(
+            "[results] "
+            + ", ".join(f"{k} {v:.2f}" for k, v in res["success_rate"].items())
+            + f" over {res['trials']} trials; {workdir / 'results.json'}"
+        )
     _say(f"[done] {time.time() - t_start:.1f} s; workdir {workdir}")
     return 0
 
 
-__all__ = ["run", "priors_stage", "iaaformer_stage", "learn_stage", "adapt_stage", "write_results"]
+__all__ = [
+    "run",
+    "priors_stage",
+    "iaaformer_stage",
+    "learn_stage",
+    "adapt_stage",
+    "write_results",
+    "make_adapter",
+    "load_or_generate_priors",
+    "summarize",
+    "enable_compilation_cache",
+]

@@ -10,7 +10,7 @@ plots are PNG data URIs, videos are referenced by their path relative to the wor
 is meant to be opened from the workdir, or served from it).
 
 TS-CEM statistics come from the log alone: for each trial and iteration, the executed candidates
-(`k`, `beta`, reward, success); the elites are the `cem_elites` best-rewarded of them, and the
+(`k`, `beta`, reward, success); the elites are the `adapt.elites` best-rewarded of them, and the
 refit distribution (`mu_k`, `sigma_k`, `mu_beta`, `sigma_beta`) is `TSCEM.tell` of the library
 applied to exactly those values, as the host loop did.
 """
@@ -194,7 +194,7 @@ def render_report(
     results: dict, config: dict, records: dict, videos: dict, curves_uri: str | None
 ) -> str:
     """The report page as a string (pure: everything it shows is passed in)."""
-    task, iters = results["task"], int(config.get("cem_iterations", 2))
+    task, iters = results["task"], int(config["adapt"]["iterations"])
     rows = results.get("per_trial", [])
     per_trial = [
         {"trial": r["trial"], **trial_executions(records, r["trial"], iters)} for r in rows
@@ -236,7 +236,7 @@ def render_report(
              "<figcaption>Every execution on the robot adapter, by trial; the reward is what "
              "TS-CEM ranks by.</figcaption></figure>")  # fmt: skip
     h.append("<h2>TS-CEM elites per iteration</h2>")
-    ne, nd = int(config.get("cem_elites", 5)), int(config.get("directions", 6))
+    ne, nd = int(config["adapt"]["elites"]), int(config["gan"]["directions"])
     srows, agg = [], {}
     for ex in per_trial:
         for it in range(1, iters + 1):
@@ -301,7 +301,10 @@ def render_report(
     h.append('<p class="muted">TensorBoard event files: <code>tensorboard --logdir tensorboard</code> in the '
              "workdir.</p>")  # fmt: skip
     h.append("<h2>Config</h2>")
-    h.append(_table(["field", "value"], [[_esc(k), _esc(v)] for k, v in config.items()]))
+    from experiments.workdir import flatten
+
+    fields = flatten(config).items()
+    h.append(_table(["field", "value"], [[_esc(k), _esc(v)] for k, v in fields]))
     body = "\n".join(h)
     return (f'<!DOCTYPE html>\n<html lang="en"><head><meta charset="utf-8"><title>cia-jax {_esc(task)}</title>'
             f"<style>{CSS}</style></head><body>\n{body}\n</body></html>\n")  # fmt: skip

@@ -13,7 +13,7 @@ None) are left out. Prints a Markdown table.
 `--scripted` needs no adaptation run. Per task it trains (or reuses, in `OUT/TASK/iaa`) the
 IAAformer exactly as `experiments.run` does (`pipeline.iaaformer_stage` on the task's
 synthetic human demonstrations, nothing of the robot), draws `N` novel layouts from the trial
-stream (`pipeline.NOVEL_SEED_OFFSET`), and rolls out in MuJoCo C, per layout, a human replay
+stream ("novel_layouts" of `cia_jax.seeds`), and rolls out in MuJoCo C, per layout, a human replay
 (`priors.synthetic.video_on_layout` resampled to the plan's 64 rows) and the scripted
 executions of `sim.reference.scripted_executions` (reference, static, reach_hold, partial,
 offset). Labels are the simulator's success flags. Every execution is filmed by the head
@@ -82,6 +82,7 @@ def scripted_check(
     import jax
     import jax.numpy as jnp
 
+    from cia_jax import seeds
     from cia_jax.adapt.reward import alignment_fitness, embed_batch
     from cia_jax.priors import synthetic
     from cia_jax.priors.format import pad_batch
@@ -94,18 +95,19 @@ def scripted_check(
 
     cfg = get_config(task, quick)
     cfg = dataclasses.replace(cfg, seed=seed)
-    humans = synthetic.generate_videos(task, cfg.n_videos, cfg.seed)
+    humans = synthetic.generate_videos(task, cfg.data.videos, seeds.stream_seed(cfg.seed, "data"))
     (out / task).mkdir(parents=True, exist_ok=True)
     params, mcfg = pipeline.iaaformer_stage(cfg, humans, out / task)
     batch = pad_batch(humans)
     z_h, m_h = embed_batch(params, batch, mcfg), batch.mask
-    novel = jax.random.PRNGKey(cfg.seed + pipeline.NOVEL_SEED_OFFSET)
+    steps, substeps = cfg.gan.traj_steps, cfg.sim.substeps
     lays, trajs, names = [], [], []
     for i in range(n_layouts):
-        lay = scenes.sample_layout(task, jax.random.fold_in(novel, i))
-        ex = reference.scripted_executions(task, lay, cfg.traj_steps)
-        demo = synthetic.video_on_layout(task, lay, jax.random.fold_in(novel, 10_000 + i))
-        ex = {"replay": trajectories_from_priors([demo], cfg.traj_steps)[0], **ex}
+        lay = scenes.sample_layout(task, seeds.stream_key(cfg.seed, "novel_layouts", i))
+        ex = reference.scripted_executions(task, lay, steps)
+        demo_key = seeds.stream_key(cfg.seed, "novel_layouts", 10_000 + i)
+        demo = synthetic.video_on_layout(task, lay, demo_key)
+        ex = {"replay": trajectories_from_priors([demo], steps)[0], **ex}
         for name, tr in ex.items():
             lays.append(lay)
             trajs.append(np.asarray(robot_command(task, tr), np.float32))
@@ -115,8 +117,8 @@ def scripted_check(
     head = jax.tree_util.tree_map(
         lambda x: jnp.broadcast_to(x, (len(names), *x.shape)), camera.head_camera()
     )
-    res = {"recording": rollout.rollout_c_batch(task, lays, trajs, cfg.substeps),
-           "head": rollout.rollout_c_batch(task, lays, trajs, cfg.substeps, cams=head)}  # fmt: skip
+    res = {"recording": rollout.rollout_c_batch(task, lays, trajs, substeps),
+           "head": rollout.rollout_c_batch(task, lays, trajs, substeps, cams=head)}  # fmt: skip
     success = np.asarray(res["recording"].success)
     assert np.array_equal(success, np.asarray(res["head"].success))  # the camera moves nothing
     per = len(names) // n_layouts
@@ -124,7 +126,7 @@ def scripted_check(
     row = {"task": task, "layouts": n_layouts, "executions": len(names), "quick": quick,
            "success_by_execution": {n: float(np.mean([s for s, k in zip(success, names, strict=True) if k == n]))
                                     for n in dict.fromkeys(names)}}  # fmt: skip
-    k_trial = jax.random.PRNGKey(cfg.seed + 7)
+    k_trial = seeds.stream_key(cfg.seed, "adapt")
     for cam, two in VARIANTS:
         p = res[cam].priors
         p = p.replace(wrist_rot=jax.vmap(unwrap_axis_angle)(p.wrist_rot))
@@ -134,7 +136,7 @@ def scripted_check(
             key = jax.random.fold_in(k_trial, i)  # one reward key per layout, as per trial
             rewards.append(
                 np.asarray(
-                    alignment_fitness(params, sl, z_h, m_h, key, mcfg, cfg.reward_demos, two)
+                    alignment_fitness(params, sl, z_h, m_h, key, mcfg, cfg.adapt.reward_demos, two)
                 )
             )
         row[_name(cam, two)] = auc_within_and_pooled(groups, rewards)

@@ -51,19 +51,20 @@ POLICY_IDS = ("init",)  # plus "i{it}/policy" for every iteration
 
 def reward_key(seed: int, trial: int) -> jax.Array:
     """The key the host loop scores every execution of `trial` with (`TrialRunner.run_trial`
-    called with `PRNGKey(seed + 7)` by `experiments.pipeline.adapt_stage`): it picks the
-    reward's human demonstrations. Checked against the logged rewards in `tests/`."""
-    _, k_cem = jax.random.split(jax.random.fold_in(jax.random.PRNGKey(seed + 7), trial))
+    called with the stream "adapt" of `cia_jax.seeds` by `experiments.trials.run_trials`): it
+    picks the reward's human demonstrations. Checked against the logged rewards in `tests/`."""
+    from cia_jax import seeds
+
+    _, k_cem = jax.random.split(jax.random.fold_in(seeds.stream_key(seed, "adapt"), trial))
     return jax.random.fold_in(k_cem, 0)
 
 
 def trial_layout(task: str, seed: int, trial: int):
-    """The novel layout of `trial` (as `experiments.pipeline.adapt_stage` draws it)."""
+    """The novel layout of `trial` (as `experiments.trials.novel_layout` draws it)."""
+    from cia_jax import seeds
     from cia_jax.sim import scenes
-    from experiments.pipeline import NOVEL_SEED_OFFSET
 
-    novel = jax.random.PRNGKey(seed + NOVEL_SEED_OFFSET)
-    return scenes.sample_layout(task, jax.random.fold_in(novel, trial))
+    return scenes.sample_layout(task, seeds.stream_key(seed, "novel_layouts", trial))
 
 
 @functools.partial(jax.jit, static_argnames=("config", "n_demos", "two_sided"))
@@ -288,6 +289,7 @@ def write_videos(cfg, workdir: Path, learned, humans: list, hardware: str = "sim
     """Renders every logged policy execution of the run in `workdir` (see the module
     docstring); returns the seconds spent. `humans` are the run's human demonstrations (the
     priors `learned.z_human` embeds, unpadded)."""
+    from cia_jax import seeds
     from cia_jax.adapt.log import ExecutionLog
     from cia_jax.hardware.sim_robot import SimRobot
     from cia_jax.priors.format import priors_from_arrays
@@ -306,13 +308,14 @@ def write_videos(cfg, workdir: Path, learned, humans: list, hardware: str = "sim
     index = json.loads(index_path.read_text()) if index_path.exists() else {"videos": []}
     done = {v["file"]: v for v in index["videos"] if (out / v["file"]).exists()}
     log = ExecutionLog(Path(workdir) / "executions.jsonl")
-    robot = SimRobot(cfg.task, substeps=cfg.substeps, seed=cfg.seed)  # as pipeline.make_adapter
-    dt = cfg.substeps * sim_model.TIMESTEP
+    substeps = cfg.sim.substeps
+    robot = SimRobot(cfg.task, substeps=substeps, seed=seeds.stream_seed(cfg.seed, "robot"))
+    dt = substeps * sim_model.TIMESTEP  # the robot as `pipeline.make_adapter` makes it
     fps = 1.0 / (every * dt)
     entries, n_new, frames_new = [], 0, 0
     spent = dict.fromkeys(("scene", "replay_render", "align", "draw", "encode"), 0.0)
     for trial in range(cfg.trials):
-        recs = policy_records(log, cfg.cem_iterations, trial)
+        recs = policy_records(log, cfg.adapt.iterations, trial)
         todo = [(i, r) for i, r in recs if video_name(trial, i) not in done and r.get("priors")]
         entries += [done[video_name(trial, i)] for i, _ in recs if video_name(trial, i) in done]
         if not todo:
@@ -330,7 +333,7 @@ def write_videos(cfg, workdir: Path, learned, humans: list, hardware: str = "sim
             tic = time.time()
             start_q = rec.get("start_q")
             images, periods, res = replay_frames(
-                cfg.task, (true, mj), cfg.substeps, traj, delay, every,
+                cfg.task, (true, mj), substeps, traj, delay, every,
                 None if start_q is None else np.asarray(start_q, np.float32),
             )  # fmt: skip
             spent["replay_render"] += time.time() - tic
@@ -339,8 +342,8 @@ def write_videos(cfg, workdir: Path, learned, humans: list, hardware: str = "sim
                 learned,
                 logged,
                 key,
-                cfg.reward_demos,
-                getattr(cfg, "reward", "two_sided") == "two_sided",
+                cfg.adapt.reward_demos,
+                cfg.adapt.reward == "two_sided",
             )
             spent["align"] += time.time() - tic
             tic = time.time()

@@ -5,10 +5,14 @@
   `kill -9`'d holder leaves a lock file that blocks nobody). The holder writes its pid into the
   file, so a refused second process can name it.
 - `open_run(workdir, config, force_new)`: locks the workdir, then compares the command's config
-  with `WORKDIR/config.json`. A differing config refuses to resume (naming the differing keys)
+  with `WORKDIR/config.json` field by field (nested configs compare by dotted names, e.g.
+  `adapt.population`). A differing config refuses to resume (naming the differing fields)
   unless `force_new`, which moves the old workdir aside (`WORKDIR.old-YYYYmmdd-HHMMSS`, never
-  deleted) and starts an empty one. `trials` is not part of the comparison: trial `t`'s draws
-  depend on `t` only, so a longer run extends a shorter one with the same records.
+  deleted) and starts an empty one; so does a stored config with a field this version does not
+  have (the old flat form: `cem_population` at the top), naming the file and the field, never
+  repaired. `NOT_COMPARED` are left out: `trials` (trial `t`'s draws depend on `t` only, so a
+  longer run extends a shorter one with the same records), where the candidates are rolled out,
+  and which robot adapter executes where (a run resumes on the real arm, or at its new address).
 
 Every refusal is a `WorkdirError` with a one-line message (`experiments.run` exits 2).
 """
@@ -22,7 +26,7 @@ import time
 from pathlib import Path
 
 LOCK_NAME = ".lock"
-NOT_COMPARED = ("trials",)
+NOT_COMPARED = ("trials", "sim.rollouts", "hardware.kind", "hardware.ip", "hardware.port")
 _held: dict[Path, int] = {}  # workdir -> the descriptor holding its lock (kept open until exit)
 
 
@@ -64,11 +68,35 @@ def unlock(workdir: Path) -> None:
         os.close(fd)
 
 
+def flatten(config: dict, prefix: str = "") -> dict:
+    """`{"adapt": {"population": 32}}` -> `{"adapt.population": 32}` (leaves keep their values)."""
+    out = {}
+    for k, v in config.items():
+        if isinstance(v, dict) and v:
+            out.update(flatten(v, f"{prefix}{k}."))
+        else:
+            out[f"{prefix}{k}"] = v
+    return out
+
+
 def differing_keys(stored: dict, current: dict) -> list[str]:
-    """Keys whose values differ between two JSON configs (`NOT_COMPARED` left out)."""
-    current = json.loads(json.dumps(current))
+    """Dotted fields whose values differ between two JSON configs (`NOT_COMPARED` left out)."""
+    stored, current = flatten(stored), flatten(json.loads(json.dumps(current)))
     keys = (set(stored) | set(current)) - set(NOT_COMPARED)
     return sorted(k for k in keys if stored.get(k, "<absent>") != current.get(k, "<absent>"))
+
+
+def check_fields(path: Path, stored: dict, current: dict) -> None:
+    """Refuses a stored config (`path`) with a field `current` does not have, e.g. one of the
+    old flat form (`cem_population` where this version has `adapt.population`)."""
+    have = flatten(json.loads(json.dumps(current)))
+    prefixes = {k.rsplit(".", i)[0] for k in have for i in range(k.count(".") + 1)}
+    for k in flatten(stored) if isinstance(stored, dict) else ["<not an object>"]:
+        if k not in have and k not in prefixes:
+            raise WorkdirError(
+                f"{path}: field '{k}' is not a field of this version's config (a config of the "
+                f"old flat form?); use another --workdir, or --force-new to move it aside"
+            )
 
 
 def read_config(path: Path) -> dict:
@@ -131,10 +159,12 @@ def open_run(workdir: Path, config: dict, force_new: bool = False, say=print) ->
         say(f"[workdir] --force-new: moved the old {workdir} to {aside}")
     elif path.exists():
         stored = read_config(path)
+        check_fields(path, stored, config)
         diff = differing_keys(stored, config)
         if diff:
+            flat_stored, flat = flatten(stored), flatten(json.loads(json.dumps(config)))
             shown = ", ".join(
-                f"{k} ({stored.get(k, '<absent>')!r} -> {config.get(k, '<absent>')!r})"
+                f"{k} ({flat_stored.get(k, '<absent>')!r} -> {flat.get(k, '<absent>')!r})"
                 for k in diff[:6]
             )
             more = f" and {len(diff) - 6} more" if len(diff) > 6 else ""

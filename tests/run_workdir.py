@@ -7,7 +7,6 @@ delay each). Then the videos, `results.json` and the report, as `pipeline.run` w
 
 from __future__ import annotations
 
-import dataclasses
 from pathlib import Path
 
 import jax
@@ -17,19 +16,19 @@ TASK = "grasp"
 
 
 def build(workdir: Path) -> dict:
-    from cia_jax.adapt.host import AdaptConfig, Learned, TrialRunner
+    from cia_jax.adapt.host import Learned, TrialRunner
     from cia_jax.adapt.log import ExecutionLog
     from cia_jax.adapt.reward import embed_batch
     from cia_jax.align import peers
     from cia_jax.align import train as align_train
-    from cia_jax.hardware.sim_robot import SimRobot
     from cia_jax.priors.format import pad_batch
     from cia_jax.priors.synthetic import generate_videos
     from cia_jax.sim.reference import reference_trajectory
-    from experiments import pipeline, report, video
-    from experiments.configs import get_config
+    from experiments import configs, pipeline, report, video
 
-    cfg = dataclasses.replace(get_config(TASK, quick=True), trials=1, reward_demos=2)
+    cfg = configs.replace(
+        configs.get_config(TASK, quick=True), trials=1, **{"adapt.reward_demos": 2}
+    )
     humans = generate_videos(TASK, 2, 0)
     acfg = align_train.get_config(quick=True, task=TASK, seed=0)
     params = align_train.init_state(acfg, jax.random.key(0)).params
@@ -39,11 +38,11 @@ def build(workdir: Path) -> dict:
                       z_human=embed_batch(params, batch, mcfg), mask_human=batch.mask)  # fmt: skip
     workdir.mkdir(parents=True, exist_ok=True)
     log = ExecutionLog(workdir / "executions.jsonl")
-    robot = SimRobot(TASK, substeps=cfg.substeps, seed=cfg.seed)
-    runner = TrialRunner(TASK, learned, AdaptConfig(n_demos=cfg.reward_demos), None, robot, None, log,
+    robot = pipeline.make_adapter(cfg)
+    runner = TrialRunner(TASK, learned, cfg.adapt, None, robot, None, log,
                          lambda s: None)  # fmt: skip
     layout = video.trial_layout(TASK, cfg.seed, 0)
-    traj = reference_trajectory(TASK, layout, cfg.traj_steps)
+    traj = reference_trajectory(TASK, layout, cfg.gan.traj_steps)
     key = video.reward_key(cfg.seed, 0)
     row = {"trial": 0, "confidence": 1.0, "inversion_error_m": 0.0}
     for rec_id, it in (("t000/init", 0), ("t000/i1/policy", 1), ("t000/i2/policy", 2)):
@@ -59,7 +58,7 @@ def build(workdir: Path) -> dict:
     names = ["no_iteration", "iteration_1", "iteration_2"]
     times = {"priors_s": 1.0, "adapt_s": 1.0, "video_s": render_s, "total_s": 2.0 + render_s}
     pipeline.write_results(
-        cfg, workdir, {"rows": [row], "row_names": names, "rollouts": "c"}, times, "sim"
+        cfg, workdir, {"rows": [row], "row_names": names, "rollouts": "c"}, times
     )
     page = report.write_report(workdir, lambda s: None)
     return {"cfg": cfg, "log": log, "page": page, "workdir": workdir}

@@ -83,8 +83,8 @@ def test_controller_and_log_failures_exit_2_with_one_line_not_a_traceback(
     full = LogError(
         f"{tmp_path}/executions.jsonl: cannot append execution 't000/init': No space left on device"
     )
-    monkeypatch.setattr(run, "load_or_generate_priors", lambda cfg, data: ([], "no priors"))
-    monkeypatch.setattr(run, "summarize", lambda priors: "")
+    monkeypatch.setattr(pipeline, "load_or_generate_priors", lambda cfg, data: ([], "no priors"))
+    monkeypatch.setattr(pipeline, "summarize", lambda priors: "")
     for n, (exc, line) in enumerate([
         (unreachable, f"error: {unreachable}; the log is intact: run the same command again once the arm is back"),
         (full, f"error: {full}"),

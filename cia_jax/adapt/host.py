@@ -47,8 +47,9 @@ import numpy as np
 
 from cia_jax import fault
 from cia_jax.adapt.candidates import candidate_plans
+from cia_jax.adapt.config import AdaptConfig
 from cia_jax.adapt.log import ExecutionLog
-from cia_jax.adapt.reward import REWARDS, alignment_fitness
+from cia_jax.adapt.reward import alignment_fitness
 from cia_jax.adapt.tscem import TSCEM
 from cia_jax.align.model import IAAConfig
 from cia_jax.hardware.base import ControllerFault, SafetyError
@@ -56,26 +57,6 @@ from cia_jax.priors.format import Priors, pad_batch
 from cia_jax.priors.kinematics import unwrap_axis_angle
 from cia_jax.tasks import robot_command
 from cia_jax.trajgan import inversion
-
-
-@dataclasses.dataclass(frozen=True)
-class AdaptConfig:
-    """Adaptation settings (paper defaults where it gives them)."""
-
-    population: int = 256  # candidates per iteration rolled out in MJX
-    executions: int = 20  # best simulated candidates sent to the robot (paper: R = 20)
-    elites: int = 5  # elites of the executed ones that refit the distribution (paper: 5)
-    iterations: int = 2
-    directions: int = 6  # K semantic directions
-    init_sigma_beta: float = 1.0
-    min_confidence: float = 0.99
-    n_demos: int = 4
-    restarts: int = 8
-    reward: str = "two_sided"  # or "one_sided", the paper's Eq. reward (`adapt.reward.REWARDS`)
-
-    def __post_init__(self):
-        if self.reward not in REWARDS:
-            raise ValueError(f"AdaptConfig.reward '{self.reward}'; valid: {', '.join(REWARDS)}")
 
 
 @dataclasses.dataclass
@@ -102,7 +83,7 @@ class TrialRunner:
     Args:
       task: task name.
       learned: the learning phase's outputs.
-      cfg: `AdaptConfig`.
+      cfg: `AdaptConfig` (`cia_jax.adapt.config`; a run's `RunConfig.adapt`).
       simulate: `fn(layouts [B], trajs [B, steps, 7], starts [B, 6] | None) -> (Priors [B, T],
         success [B])` (`starts`: the plans' carried start joints), the
         batched MJX rollout on the host's belief of the scene.
@@ -160,7 +141,7 @@ class TrialRunner:
             lr.mask_human,
             key,
             lr.iaa_config,
-            self.cfg.n_demos,
+            self.cfg.reward_demos,
             two_sided=self.cfg.reward == "two_sided",
         )
         return np.asarray(f)

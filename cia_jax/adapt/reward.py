@@ -6,7 +6,7 @@ mean (`cia_jax.align.selection.alignment_distance`, length-independent) averaged
 randomly chosen demonstrations, and return `fitness = -distance` (higher is better), the
 convention of `cia_jax.adapt.tscem`.
 
-`two_sided=True` (the default; `REWARDS`, `AdaptConfig.reward`) departs from the paper: the
+`two_sided=True` (the default; `adapt.config.REWARDS`, `AdaptConfig.reward`) departs from the paper: the
 paper's sum is one-sided (robot -> human), so an execution that stays in the demonstration's
 rest or approach frames (a static hand, a reach-and-hold) finds near human frames for every
 one of its frames and scores as well as a success. The two-sided distance
@@ -31,9 +31,6 @@ from cia_jax.priors.format import Priors
 def embed_batch(params: dict, priors: Priors, config: IAAConfig) -> jax.Array:
     """`[B, T, D]` embeddings of a padded batch of priors `[B, T, ...]`."""
     return jax.vmap(embed, in_axes=(None, 0, None))(params, priors, config)
-
-
-REWARDS = ("two_sided", "one_sided")  # `AdaptConfig.reward`; two_sided is the default
 
 
 @functools.partial(jax.jit, static_argnames=("config", "n_demos", "two_sided"))

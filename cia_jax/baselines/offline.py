@@ -37,8 +37,6 @@ from cia_jax.tasks import robot_command
 from cia_jax.trajgan import inversion
 from cia_jax.trajgan.train import generate
 
-LAYOUT_SEED_OFFSET = 2_000_003  # the data set's scenes: neither demo nor evaluation seeds
-
 
 @dataclasses.dataclass(frozen=True)
 class DatasetConfig:
@@ -176,5 +174,5 @@ rollout.__doc__ = (
 )
 
 
-__all__ = ["DatasetConfig", "Rollouts", "LAYOUT_SEED_OFFSET", "candidate_latents", "collect", "transitions",
+__all__ = ["DatasetConfig", "Rollouts", "candidate_latents", "collect", "transitions",
            "CQLPolicy", "train_policy", "rollout"]  # fmt: skip

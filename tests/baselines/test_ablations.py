@@ -53,7 +53,7 @@ def learned():
 
 
 CFG = AdaptConfig(
-    population=6, executions=3, elites=2, iterations=1, directions=3, min_confidence=0.0, restarts=2
+    population=6, executions=3, elites=2, iterations=1, min_confidence=0.0, restarts=2
 )
 
 

@@ -31,7 +31,15 @@ def test_table_puts_each_paper_number_beside_its_own_cell(tmp_path):
     paper = {m: dict(table1.PAPER_TABLE_I[m]) for m in methods[:2]}
     labels = {m: m.upper() for m in methods}
     table1.write_table(
-        tmp_path / "t", "T", methods, labels, ours, paper, dict.fromkeys(tasks, 3), {}
+        tmp_path / "t",
+        "T",
+        methods,
+        labels,
+        ours,
+        paper,
+        dict.fromkeys(tasks, 3),
+        {},
+        columns=table1.COLUMN,
     )
     rows = (tmp_path / "t.md").read_text().splitlines()
     header = [c.strip() for c in rows[4].strip("|").split("|")]

@@ -3,7 +3,6 @@ and the `experiments.run` edge): a locked workdir is refused at once, a `kill -9
 blocks nobody, another config is refused naming the keys, `--force-new` moves the old one
 aside."""
 
-import dataclasses
 import json
 import os
 import signal
@@ -13,8 +12,16 @@ import time
 
 import pytest
 
+from experiments import configs
 from experiments.configs import get_config
-from experiments.workdir import WorkdirError, check_stage_config, lock, open_run, unlock
+from experiments.workdir import (
+    WorkdirError,
+    check_stage_config,
+    lock,
+    open_run,
+    read_config,
+    unlock,
+)
 
 HOLD = "import sys, time; from experiments.workdir import lock; lock(sys.argv[1]); print('locked', flush=True); time.sleep(120)"
 
@@ -66,17 +73,17 @@ def test_lock_of_a_killed_holder_blocks_nobody(tmp_path):
 
 def test_other_config_is_refused_naming_the_keys_and_force_new_moves_it_aside(tmp_path, capsys):
     work = tmp_path / "work"
-    cfg = dataclasses.asdict(get_config("grasp", quick=True))
+    cfg = configs.to_dict(get_config("grasp", quick=True))
     open_run(work, cfg)
     (work / "executions.jsonl").write_text('{"id": "t000/init"}\n')
     unlock(work)
     open_run(work, {**cfg, "trials": 9})  # more trials extend the same run
     unlock(work)
-    other = {**cfg, "seed": 3, "cem_population": 16}
+    other = {**cfg, "seed": 3, "adapt": {**cfg["adapt"], "population": 16}}
     with pytest.raises(WorkdirError) as e:
         open_run(work, other)
     assert str(e.value) == (
-        f"{work} was made with another config (differs in cem_population (32 -> 16), seed (0 -> 3)); "
+        f"{work} was made with another config (differs in adapt.population (32 -> 16), seed (0 -> 3)); "
         f"resume with the same arguments, use another --workdir, or --force-new to move it aside"
     )
     assert json.loads((work / "config.json").read_text())["seed"] == 0  # nothing overwritten
@@ -96,7 +103,7 @@ def test_other_config_is_refused_naming_the_keys_and_force_new_moves_it_aside(tm
 def test_cli_refuses_a_workdir_of_another_config_before_any_work(tmp_path):
     work = tmp_path / "work"
     work.mkdir()
-    stored = {**dataclasses.asdict(get_config("grasp", quick=True)), "seed": 5}
+    stored = {**configs.to_dict(get_config("grasp", quick=True)), "seed": 5}
     (work / "config.json").write_text(json.dumps(stored))
     before = (work / "config.json").read_bytes()
     r, _ = _run("--workdir", str(work))
@@ -145,3 +152,54 @@ def test_stage_checkpoint_of_another_config_is_refused_by_name(tmp_path):
     with pytest.raises(WorkdirError, match=r"config\.json: not valid JSON \(Unterminated string"):
         check_stage_config(path, {"lr": 1e-3}, "IAAformer")
     assert path.read_bytes() == b'{"lr": 0.001, "lay'  # nothing repaired
+
+
+def test_nested_config_round_trips_exactly_through_the_workdir(tmp_path):
+    """`config.json` is the nested config; read back it is the same frozen `RunConfig`."""
+    cal = tuple(float(x) for x in range(18))
+    cfg = configs.replace(
+        get_config("grasp", quick=True),
+        seed=4,
+        **{"adapt.population": 12, "hardware.kind": "realman", "hardware.camera": cal},
+    )
+    open_run(tmp_path / "w", configs.to_dict(cfg))
+    stored = read_config(tmp_path / "w" / "config.json")
+    assert stored["adapt"]["population"] == 12 and stored["hardware"]["camera"] == list(cal)
+    assert configs.from_dict(stored, "config.json") == cfg
+    open_run(tmp_path / "w", configs.to_dict(cfg))  # the same config resumes
+    unlock(tmp_path / "w")
+
+
+def test_old_flat_config_is_refused_in_one_line_naming_the_file_and_the_field(tmp_path):
+    """A workdir of the flat config (`cem_population` etc. at the top) is neither resumed nor
+    repaired: one line names its `config.json` and the first field this version lacks."""
+    work = tmp_path / "work"
+    work.mkdir()
+    flat = {
+        "task": "grasp",
+        "seed": 0,
+        "n_videos": 32,
+        "align_steps": 300,
+        "cem_population": 32,
+        "trials": 4,
+        "quick": True,
+    }
+    (work / "config.json").write_text(json.dumps(flat))
+    before = (work / "config.json").read_bytes()
+    with pytest.raises(WorkdirError) as e:
+        open_run(work, configs.to_dict(get_config("grasp", quick=True)))
+    unlock(work)
+    assert str(e.value) == (
+        f"{work / 'config.json'}: field 'n_videos' is not a field of this version's config (a "
+        f"config of the old flat form?); use another --workdir, or --force-new to move it aside"
+    )
+    assert (work / "config.json").read_bytes() == before
+    with pytest.raises(configs.ConfigError) as e:
+        configs.from_dict(flat, "results.json: config")
+    assert str(e.value).splitlines() == [
+        "results.json: config: field 'n_videos' is not a field of RunConfig (a config of the old "
+        "flat form, or of another version); start a fresh --workdir or use --force-new"
+    ]
+    r, _ = _run("--workdir", str(work))
+    assert r.returncode == 2 and r.stdout == "" and len(r.stderr.strip().splitlines()) == 1
+    assert "field 'n_videos'" in r.stderr and str(work / "config.json") in r.stderr

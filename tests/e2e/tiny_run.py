@@ -4,18 +4,24 @@ afford several whole runs on 2 CPU cores: 2 IAAformer epochs (TrajGAN as quick: 
 enough for plans that pass the safety checks), 8 candidates and 2 executions per iteration
 (2 iterations), 1 trial unless --trials says otherwise."""
 
-import dataclasses
 import sys
 
 from experiments import configs, run
 
-TINY = dict(align_steps=50, cem_population=8, cem_executions=2, cem_elites=2, trials=1)
+TINY = {
+    "align.train_steps": 50,
+    "adapt.population": 8,
+    "adapt.executions": 2,
+    "adapt.elites": 2,
+    "trials": 1,
+}
+_get_config = configs.get_config
 
 
 def tiny_config(task: str, quick: bool = False):
-    return dataclasses.replace(configs.get_config(task, True), **TINY)
+    return configs.replace(_get_config(task, True), **TINY)
 
 
 if __name__ == "__main__":
-    run.get_config = tiny_config
+    configs.get_config = tiny_config
     sys.exit(run.main(sys.argv[1:]))

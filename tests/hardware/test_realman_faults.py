@@ -42,7 +42,7 @@ FAULTS = {
 def _runner(robot, log, lines):
     learned = Learned(iaa_params=None, iaa_config=None, gan_params=None, directions=jnp.eye(8)[:3],
                       z_human=None, mask_human=None)  # fmt: skip
-    cfg = AdaptConfig(population=4, executions=2, elites=2, directions=3)
+    cfg = AdaptConfig(population=4, executions=2, elites=2)
     score = lambda p, key: jnp.zeros(p.wrist_pos.shape[0])  # no IAAformer here
     return TrialRunner(
         "grasp", learned, cfg, None, robot, None, log, lines.append, fitness_fn=score

@@ -58,7 +58,7 @@ def test_mp4s_read_back_with_the_stated_frames_and_size(run):
             frames = np.stack(list(r.iter_data()))
         assert frames.shape == (v["frames"], v["height"], v["width"], 3)
         assert (v["frames"], v["height"], v["width"]) == (
-            run["cfg"].traj_steps // video.EVERY,
+            run["cfg"].gan.traj_steps // video.EVERY,
             272,
             640,
         )
@@ -97,7 +97,7 @@ def test_report_loads_in_chromium_with_playable_videos(run, tmp_path):
     assert len(out["videos"]) == 3
     for v in out["videos"]:
         assert v["error"] is None and v["readyState"] >= 1 and v["networkState"] != 3, v
-        assert v["duration"] == pytest.approx(run["cfg"].traj_steps / 12.5, abs=0.2), v
+        assert v["duration"] == pytest.approx(run["cfg"].gan.traj_steps / 12.5, abs=0.2), v
         assert (v["videoWidth"], v["videoHeight"]) == (640, 272)
     assert (tmp_path / "report.png").stat().st_size > 10_000
 
