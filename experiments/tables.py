@@ -44,7 +44,9 @@ def parser(prog: str, doc: str) -> argparse.ArgumentParser:
         default=Path("runs"),
         help="root of the per-task workdirs (default runs)",
     )
-    ap.add_argument("--seed", type=int, default=0, help="root seed of every random stream")
+    ap.add_argument(
+        "--seed", type=int, default=None, help="root seed of every random stream (default 0)"
+    )
     return ap
 
 
@@ -61,11 +63,8 @@ def parse_args(ap: argparse.ArgumentParser, argv) -> tuple[argparse.Namespace, l
 
 def task_configs(args: argparse.Namespace, tasks: list[str]) -> list:
     """One `RunConfig` per task: `get_config(task, --quick)` with `--seed` and `--trials`."""
-    out = []
-    for task in tasks:
-        cfg = dataclasses.replace(configs.get_config(task, args.quick), seed=args.seed)
-        out.append(cfg if args.trials is None else dataclasses.replace(cfg, trials=args.trials))
-    return out
+    flags = {k: v for k, v in (("seed", args.seed), ("trials", args.trials)) if v is not None}
+    return [dataclasses.replace(configs.get_config(t, args.quick), **flags) for t in tasks]
 
 
 @dataclasses.dataclass(frozen=True)
