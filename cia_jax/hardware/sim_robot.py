@@ -59,13 +59,16 @@ def _id_int(execution_id: str) -> int:
     return int.from_bytes(hashlib.sha256(execution_id.encode()).digest()[:4], "little") & 0x7FFFFFFF
 
 
-def _scene_key(layout: scenes.Layout, seed: int) -> jax.Array:
-    """A key that depends only on the scene (its layout values) and the adapter seed."""
+SCENE, DELAY = 0, 1  # the adapter's two streams: the perturbed scene, the actuation delays
+
+
+def _scene_key(layout: scenes.Layout, seed: int, stream: int = SCENE) -> jax.Array:
+    """A key that depends only on the scene (its layout values), the adapter seed and which of
+    the adapter's streams (`SCENE`, `DELAY`) it is for."""
     leaves = [np.asarray(x, np.float64).round(6).tobytes() for x in jax.tree.leaves(layout)]
     digest = hashlib.sha256(b"".join(leaves)).digest()
-    return jax.random.fold_in(
-        jax.random.PRNGKey(seed), int.from_bytes(digest[:4], "little") & 0x7FFFFFFF
-    )
+    key = jax.random.fold_in(jax.random.PRNGKey(seed), stream)
+    return jax.random.fold_in(key, int.from_bytes(digest[:4], "little") & 0x7FFFFFFF)
 
 
 @dataclasses.dataclass
@@ -127,7 +130,7 @@ class SimRobot(AdapterBase):
 
     def true_scene(self, layout: scenes.Layout):
         """The perturbed scene: `(layout, mj_model, camera (shift [2], scale))`."""
-        key = _scene_key(layout, self.seed)
+        key = _scene_key(layout, self.seed, SCENE)
         k_obj, k_dr, k_cam, k_sc = jax.random.split(key, 4)
         if not self.perturb:
             laid, _ = scenes.apply_layout(self.task, scenes.mjx_model(self.task), layout)
@@ -173,7 +176,7 @@ class SimRobot(AdapterBase):
         true, mj, (shift, scale) = self.true_scene(layout)
         delay = 0
         if self.perturb:
-            k = jax.random.fold_in(_scene_key(layout, self.seed + 1), _id_int(execution_id))
+            k = jax.random.fold_in(_scene_key(layout, self.seed, DELAY), _id_int(execution_id))
             delay = int(jax.random.randint(k, (), 0, self.max_delay_steps + 1))
         res = rollout_c(self.task, true, jnp.asarray(traj, jnp.float32), self.substeps, mj=mj,
                         ctrl_delay=delay, q0=q0, cam=camera.recording_camera(layout))  # fmt: skip
