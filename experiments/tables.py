@@ -14,7 +14,6 @@ from pathlib import Path
 
 import numpy as np
 
-from cia_jax import seeds
 from cia_jax.tasks import TASKS
 from experiments import configs
 from experiments.workdir import differing_keys, lock
@@ -150,7 +149,7 @@ def run_cia(ctx: Context, run: str = "cia", cls_fitness=None) -> list[dict]:
     classifier's `cls_fitness`) on the novel layouts, on a `SimRobot`, with an execution log
     `baselines/{run}_plan_executions.jsonl` (resumed if present); CIA's rows are those of a
     finished `experiments.run` of the same config when there is one."""
-    from cia_jax.hardware.sim_robot import SimRobot
+    from experiments.pipeline import make_adapter
     from experiments.trials import run_trials
 
     cfg = ctx.cfg
@@ -162,7 +161,7 @@ def run_cia(ctx: Context, run: str = "cia", cls_fitness=None) -> list[dict]:
             return rows
     # "_plan": executions of feasible plans (a log of an older, unfiltered run is not replayed)
     ctx.logs[run] = ctx.workdir / "baselines" / f"{run}_plan_executions.jsonl"
-    robot = SimRobot(cfg.task, substeps=cfg.sim.substeps, seed=seeds.stream_seed(cfg.seed, "robot"))
+    robot = make_adapter(cfg)  # the tables' configs are "sim": the SimRobot of experiments.run
     res = run_trials(
         cfg,
         ctx.learned,
