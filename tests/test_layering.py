@@ -24,6 +24,7 @@ MAX_LINES = 400
 STAGES = {
     "cia_jax.fault": 0,
     "cia_jax.checkpoint": 0,
+    "cia_jax.seeds": 0,
     "cia_jax.kinematics": 0,
     "cia_jax.tasks": 1,
     "cia_jax.priors": 2,
@@ -40,7 +41,7 @@ STAGES = {
 # Same-stage packages that may import the other (importer, imported).
 SAME_STAGE_ALLOWED: set[tuple[str, str]] = set()
 # Leaf modules of stage 0 that import nothing of ours at all.
-LEAVES = ("cia_jax.fault", "cia_jax.checkpoint", "cia_jax.kinematics.rotations")
+LEAVES = ("cia_jax.fault", "cia_jax.checkpoint", "cia_jax.seeds", "cia_jax.kinematics.rotations")
 
 
 def _module_name(path: Path) -> str:

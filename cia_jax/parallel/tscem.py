@@ -42,7 +42,6 @@ from cia_jax.adapt import evaluate as evaluation
 from cia_jax.adapt.reward import AlignmentReward
 from cia_jax.adapt.tscem import TSCEM, TSCEMState
 from cia_jax.align.model import IAAConfig
-from cia_jax.kinematics.rotations import unwrap_axis_angle
 from cia_jax.parallel.mesh import check_divisible, mesh_axis, replicated
 from cia_jax.sim import model as sim_model
 from cia_jax.sim import scenes
