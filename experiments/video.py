@@ -1,5 +1,6 @@
 """Execution videos: every policy execution of a run, replayed in MuJoCo C and rendered beside
-the human demonstration the reward aligns it with.
+the human demonstration the reward aligns it with (about 400 lines because the replay, the
+side-by-side render and the index with its replay checks are one pass over the log).
 
 `experiments.run` calls `write_videos` after adaptation (unless `--no-video`); it writes
 `WORKDIR/videos/trialNNN_iterI.mp4` for each trial's `G(v_init)` execution (`iter0`, the "no

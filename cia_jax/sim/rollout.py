@@ -1,4 +1,6 @@
 """Batched rollouts of Cartesian trajectories in MJX, robot-side priors, and the MuJoCo C twin.
+About 500 lines because the MJX rollout and its MuJoCo C twin share one observer and one
+control step and stay side by side, so that a change to one is made to the other.
 
 `make_rollout(task, steps, substeps)` returns a cached jitted `fn(layout, traj) -> RolloutResult`
 (and `make_batched_rollout` its `vmap` over both arguments): the layout is written into the
