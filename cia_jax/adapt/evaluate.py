@@ -34,8 +34,8 @@ import jax.numpy as jnp
 from flax import struct
 
 from cia_jax.adapt.candidates import candidate_plans
+from cia_jax.kinematics.rotations import unwrap_axis_angle
 from cia_jax.priors.format import Priors
-from cia_jax.priors.kinematics import unwrap_axis_angle
 from cia_jax.sim import scenes
 from cia_jax.sim.rollout import make_batched_simulator
 from cia_jax.tasks import robot_command

@@ -17,8 +17,8 @@ from cia_jax.adapt import evaluate as ev
 from cia_jax.adapt.feasible import feasible_plan_and_start
 from cia_jax.adapt.reward import AlignmentReward, alignment_fitness, embed_batch
 from cia_jax.align.model import IAAConfig, init_params
+from cia_jax.kinematics.rotations import unwrap_axis_angle
 from cia_jax.priors.format import Priors
-from cia_jax.priors.kinematics import unwrap_axis_angle
 from cia_jax.sim import scenes
 from cia_jax.trajgan.data import Normalizer
 from cia_jax.trajgan.model import TrajGANConfig
