@@ -1,6 +1,6 @@
 """Multi-device scaling: TS-CEM candidates/s and IAAformer training pairs/s, 1 vs n devices.
 
-Strong scaling: the same total work (`--popsize` candidates per TS-CEM iteration, `--pairs`
+Strong scaling: the same total work (`--population` candidates per TS-CEM iteration, `--pairs`
 pairs per training step) on a mesh of the first `n` local devices, for each `n` in
 `--devices` (default: 1 and all). Per device count:
 
@@ -18,7 +18,7 @@ compile nothing (asserted). `speedup` = rate(n) / rate(1); `efficiency` = speedu
 On a CPU with `XLA_FLAGS=--xla_force_host_platform_device_count=8` the "devices" share the
 same cores: such a run only proves the script works; it is not a scaling result.
 
-    python -m benchmarks.scaling [--quick] [--devices 1 2 4 8] [--popsize P] [--pairs B]
+    python -m benchmarks.scaling [--quick] [--devices 1 2 4 8] [--population P] [--pairs B]
 """
 
 from __future__ import annotations
@@ -44,7 +44,7 @@ from cia_jax.sim import scenes
 from cia_jax.trajgan.model import TrajGANConfig
 
 
-def tscem_setup(task: str, popsize: int, steps: int, substeps: int, quick: bool):
+def tscem_setup(task: str, population: int, steps: int, substeps: int, quick: bool):
     """`(strategy, state, evaluate_fn, aux)` of one TS-CEM configuration."""
     gan_cfg = dataclasses.replace(TrajGANConfig.quick() if quick else TrajGANConfig(), steps=steps,
                                   tokens=min(16, steps))  # fmt: skip
@@ -54,13 +54,15 @@ def tscem_setup(task: str, popsize: int, steps: int, substeps: int, quick: bool)
     aux = ptscem.MJXAux(make_params(gan_cfg), iaa, embed_batch(iaa, humans, iaa_cfg),
                         humans.mask, scenes.sample_layout(task, jax.random.key(7)))  # fmt: skip
     q, _ = np.linalg.qr(np.random.default_rng(6).normal(size=(8, 6)))
-    strategy = TSCEM(num_directions=6, popsize=popsize, num_elites=max(1, min(20, popsize // 4)))
+    strategy = TSCEM(
+        num_directions=6, population=population, elites=max(1, min(20, population // 4))
+    )
     state = strategy.init(jnp.asarray(q.T, jnp.float32), jnp.zeros(8))
     return strategy, state, ptscem.make_mjx_evaluate(task, substeps, iaa_cfg), aux
 
 
-def bench_tscem(task, popsize, steps, substeps, quick, devices, rounds) -> list[dict]:
-    strategy, state, evaluate, aux = tscem_setup(task, popsize, steps, substeps, quick)
+def bench_tscem(task, population, steps, substeps, quick, devices, rounds) -> list[dict]:
+    strategy, state, evaluate, aux = tscem_setup(task, population, steps, substeps, quick)
     keys = jax.random.split(jax.random.key(9), rounds + 1)
     meshes = {n: mesh.make_mesh(n) for n in devices}
     run = lambda n, k: ptscem.sharded_iteration(strategy, state, k, evaluate, meshes[n], aux)
@@ -80,10 +82,10 @@ def bench_tscem(task, popsize, steps, substeps, quick, devices, rounds) -> list[
     for n in devices:
         med = float(np.median(times[n]))
         rows.append({
-            "what": "tscem_iteration", "devices": n, "popsize": popsize,
-            "per_device": popsize // n, "traj_steps": steps, "substeps": substeps,
+            "what": "tscem_iteration", "devices": n, "population": population,
+            "per_device": population // n, "traj_steps": steps, "substeps": substeps,
             "first_call_s": first[n], "median_s": med, "min_s": min(times[n]),
-            "rounds": rounds, "candidates_per_s": popsize / med,
+            "rounds": rounds, "candidates_per_s": population / med,
             "fitness_finite": bool(np.all(np.isfinite(fit))),
             "jax_compiles_while_timing": cc.count,
         })  # fmt: skip
@@ -134,7 +136,9 @@ def main(argv=None) -> dict:
     ap.add_argument("--quick", action="store_true", help="tiny shapes (proves the script runs)")
     ap.add_argument("--devices", type=int, nargs="*", default=None,
                     help="device counts (default: 1 and all local devices)")  # fmt: skip
-    ap.add_argument("--popsize", type=int, default=None, help="TS-CEM candidates per iteration")
+    ap.add_argument(
+        "--population", "--popsize", type=int, default=None, help="TS-CEM candidates per iteration"
+    )
     ap.add_argument("--pairs", type=int, default=None, help="training pairs per step")
     ap.add_argument("--task", default="grasp")
     ap.add_argument("--method", default="iaa", help="alignment loss (a key of peers.METHODS)")
@@ -148,9 +152,9 @@ def main(argv=None) -> dict:
         ap.error(f"--devices: each count must be in [1, {n_all}], got {devices}")
     lcm = int(np.lcm.reduce(devices))
     gpu = jax.default_backend() == "gpu"
-    popsize = args.popsize or lcm * (2 if args.quick else (1024 if gpu else 8))
+    population = args.population or lcm * (2 if args.quick else (1024 if gpu else 8))
     pairs = args.pairs or lcm * (1 if args.quick else (64 if gpu else 2))
-    for name, v in (("--popsize", popsize), ("--pairs", pairs)):
+    for name, v in (("--population", population), ("--pairs", pairs)):
         if v % lcm:
             ap.error(f"{name}: {v} is not divisible by every device count {devices}")
     steps, substeps = (8, 2) if args.quick else (64, 10)
@@ -173,11 +177,11 @@ def main(argv=None) -> dict:
     name = "scaling_gpu" if gpu else ("scaling_cpu_quick" if args.quick else "scaling_cpu")
     rounds = 2 if args.quick else 5
     if "tscem" not in args.skip:
-        rows = bench_tscem(args.task, popsize, steps, substeps, args.quick, devices, rounds)
+        rows = bench_tscem(args.task, population, steps, substeps, args.quick, devices, rounds)
         payload["rows"] += rows
         common.write_json(name, payload, args.out)
         for r in rows:
-            print(f"tscem P={popsize} devices={r['devices']} {r['median_s']:.3f} s/iter "
+            print(f"tscem P={population} devices={r['devices']} {r['median_s']:.3f} s/iter "
                   f"{r['candidates_per_s']:.1f} candidates/s speedup {r['speedup_vs_1']:.2f} "
                   f"compile {r['first_call_s']:.1f} s", flush=True)  # fmt: skip
     if "align" not in args.skip:

@@ -13,7 +13,7 @@ unwrapped -> IAAformer alignment fitness against human embeddings
 of the first call (compilation) is reported apart; repeated calls compile nothing (asserted).
 The rollout alone is also timed, so the share of the simulator is visible.
 
-    python -m benchmarks.tscem [--quick] [--popsize P] [--out DIR]
+    python -m benchmarks.tscem [--quick] [--population P] [--out DIR]
 """
 
 from __future__ import annotations
@@ -39,7 +39,9 @@ from cia_jax.sim.rollout import make_batched_simulator
 from cia_jax.trajgan.model import TrajGANConfig
 
 
-def build(task: str, popsize: int, steps: int, substeps: int, quick: bool, rollouts: str = "mjx"):
+def build(
+    task: str, population: int, steps: int, substeps: int, quick: bool, rollouts: str = "mjx"
+):
     """`(iteration, rollout_only, state, args)` for one benchmark configuration."""
     gan_cfg = dataclasses.replace(TrajGANConfig.quick() if quick else TrajGANConfig(), steps=steps,
                                   tokens=min(16, steps))  # fmt: skip
@@ -50,10 +52,10 @@ def build(task: str, popsize: int, steps: int, substeps: int, quick: bool, rollo
     z_h = embed_batch(iaa, humans, iaa_cfg)
     k = 6
     q, _ = np.linalg.qr(np.random.default_rng(6).normal(size=(8, k)))
-    strategy = TSCEM(num_directions=k, popsize=popsize, num_elites=max(1, popsize // 4))
+    strategy = TSCEM(num_directions=k, population=population, elites=max(1, population // 4))
     state = strategy.init(jnp.asarray(q.T, jnp.float32), jnp.zeros(8))
     layout = scenes.sample_layout(task, jax.random.key(7))
-    layouts = jax.tree.map(lambda x: jnp.broadcast_to(x, (popsize,) + x.shape), layout)
+    layouts = jax.tree.map(lambda x: jnp.broadcast_to(x, (population,) + x.shape), layout)
     rollout = make_batched_simulator(task, steps, substeps, rollouts)
     simulate = simulator(task, substeps, rollouts)  # the same rollout, as `evaluate` calls it
     reward = AlignmentReward(iaa, z_h, humans.mask, iaa_cfg)
@@ -73,8 +75,8 @@ def build(task: str, popsize: int, steps: int, substeps: int, quick: bool, rollo
     return iteration, rollout_only, state
 
 
-def bench(task, popsize, steps, substeps, quick, rounds, rollouts="mjx"):
-    iteration, rollout_only, state = build(task, popsize, steps, substeps, quick, rollouts)
+def bench(task, population, steps, substeps, quick, rounds, rollouts="mjx"):
+    iteration, rollout_only, state = build(task, population, steps, substeps, quick, rollouts)
     keys = jax.random.split(jax.random.key(9), rounds + 2)
     t0 = time.perf_counter()
     common.block(rollout_only())
@@ -87,14 +89,14 @@ def bench(task, popsize, steps, substeps, quick, rounds, rollouts="mjx"):
         for r in range(rounds):  # interleaved: iteration, then rollout alone
             it_times.append(common.timed(lambda r=r: iteration(s1, keys[r + 1]), common.block))
             ro_times.append(common.timed(rollout_only, common.block))
-    assert cc.count == 0, f"tscem P={popsize}: {cc.count} compilations on repeated calls"
+    assert cc.count == 0, f"tscem P={population}: {cc.count} compilations on repeated calls"
     med, ro = float(np.median(it_times)), float(np.median(ro_times))
-    phys = popsize * steps * substeps
+    phys = population * steps * substeps
     return {
-        "task": task, "popsize": popsize, "traj_steps": steps, "substeps": substeps, "rollouts": rollouts,
+        "task": task, "population": population, "traj_steps": steps, "substeps": substeps, "rollouts": rollouts,
         "first_call_s": first_s, "rollout_first_call_s": rollout_first_s,
         "median_s": med, "min_s": min(it_times), "rounds": rounds,
-        "candidates_per_s": popsize / med,
+        "candidates_per_s": population / med,
         "rollout_median_s": ro, "rollout_share": ro / med,
         "physics_steps_per_s_in_iteration": phys / med,
         "rollout_physics_steps_per_s": phys / ro,
@@ -107,7 +109,14 @@ def main(argv=None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--task", default="grasp")
-    ap.add_argument("--popsize", type=int, nargs="*", default=None)
+    ap.add_argument(
+        "--population",
+        "--popsize",
+        type=int,
+        nargs="*",
+        default=None,
+        help="TS-CEM candidates per iteration (RunConfig.adapt.population)",
+    )
     ap.add_argument("--out", default=None)
     ap.add_argument("--rollout-batches", type=int, nargs="*", default=[],
                     help="also time bare MJX rollouts at these batches (benchmarks.rollouts.bench_mjx)")  # fmt: skip
@@ -118,9 +127,9 @@ def main(argv=None) -> dict:
     gpu = jax.default_backend() == "gpu"
     info = common.device_info()
     if args.quick:
-        grid = [(p, 16, 2) for p in (args.popsize or [8])]
+        grid = [(p, 16, 2) for p in (args.population or [8])]
     else:
-        grid = [(p, 64, 10) for p in (args.popsize or ([1024] if gpu else [32]))]
+        grid = [(p, 64, 10) for p in (args.population or ([1024] if gpu else [32]))]
     rows = []
     payload = {
         "rollout_rows": [],

@@ -90,7 +90,7 @@ def trial_executions(records: dict, trial: int, iterations: int) -> dict:
     return out
 
 
-def elite_stats(cands: list[dict], num_elites: int, num_directions: int) -> dict | None:
+def elite_stats(cands: list[dict], elites: int, num_directions: int) -> dict | None:
     """Elite statistics of one iteration's executed candidates (None if none was executed):
     counts, elite rewards and successes, and the refit distribution by `TSCEM.tell`."""
     import jax.numpy as jnp
@@ -102,9 +102,9 @@ def elite_stats(cands: list[dict], num_elites: int, num_directions: int) -> dict
     rew = np.array([-np.inf if c["reward"] is None else c["reward"] for c in cands], np.float32)
     k = np.array([c["k"] for c in cands], np.int32)
     beta = np.array([c["beta"] for c in cands], np.float32)
-    ne = min(num_elites, len(cands))
+    ne = min(elites, len(cands))
     elite = np.argsort(-rew, kind="stable")[:ne]
-    cem = TSCEM(num_directions=num_directions, popsize=len(cands), num_elites=ne)
+    cem = TSCEM(num_directions=num_directions, population=len(cands), elites=ne)
     st = cem.tell(cem.init(jnp.zeros((num_directions, 8)), jnp.zeros(8)), jnp.asarray(k), jnp.asarray(beta),
                   jnp.asarray(rew))  # fmt: skip
     fin = rew[np.isfinite(rew)]

@@ -116,11 +116,11 @@ class TrialRunner:
         self.plan_dt = plan_dt
         self.strategy = TSCEM(
             num_directions=int(learned.directions.shape[0]),
-            popsize=cfg.population,
-            num_elites=cfg.elites,
+            population=cfg.population,
+            elites=cfg.elites,
             init_sigma_beta=cfg.init_sigma_beta,
         )
-        self.exec_strategy = dataclasses.replace(self.strategy, popsize=cfg.executions)
+        self.exec_strategy = dataclasses.replace(self.strategy, population=cfg.executions)
         self.reward = AlignmentReward(
             learned.iaa_params,
             learned.z_human,
@@ -276,7 +276,7 @@ class TrialRunner:
                 beta_e = jnp.asarray([float(beta[c]) for c in order] + [0.0] * pad, jnp.float32)
                 fit_e = jnp.asarray(fits + [-np.inf] * pad, jnp.float32)
                 n_elites = min(cfg.elites, len(order))
-                state = self.exec_strategy.tell(state, kk_e, beta_e, fit_e, num_elites=n_elites)
+                state = self.exec_strategy.tell(state, kk_e, beta_e, fit_e, elites=n_elites)
             # The policy after this iteration: the best-rewarded execution so far (the reward is
             # the only success signal the method has; the refit mean can fall between elites
             # of different directions).

@@ -6,16 +6,16 @@ Every candidate edits the inverted latent `v_init` along one semantic direction 
     beta ~ N(mu_beta, sigma_beta),
     v = v_init + beta * n_k.
 
-After the candidates are executed and scored, the `num_elites` best (highest fitness) refit
+After the candidates are executed and scored, the `elites` best (highest fitness) refit
 `mu_k, sigma_k, mu_beta, sigma_beta` as the sample mean and standard deviation (ddof = 0) of
 the elites' `k` and `beta`, with a floor on each standard deviation and an optional smoothing
 `alpha` (new = alpha * old + (1 - alpha) * fitted; alpha = 0 is plain CEM).
 
-The elite count of one `tell` may also be passed as data, `tell(..., num_elites=n)` with
-`1 <= n <= TSCEM.num_elites`: the top `TSCEM.num_elites` are taken and only the first `n`
+The elite count of one `tell` may also be passed as data, `tell(..., elites=n)` with
+`1 <= n <= TSCEM.elites`: the top `TSCEM.elites` are taken and only the first `n`
 (a mask) refit the distribution, so one compiled `tell` serves every count. The host loop
 needs this: it refits on the executed candidates, fewer than planned when the safety checks
-refuse some, and pads them to `popsize` with `-inf` fitness (which ranks last, ties towards
+refuse some, and pads them to `population` with `-inf` fitness (which ranks last, ties towards
 the lower index, so the real ones come first).
 
 Fitness is "higher is better". With the paper's alignment reward (Eq. reward), the fitness
@@ -31,7 +31,7 @@ so two equal instances share compiled code. State is a `flax.struct.dataclass`:
     strategy = TSCEM(num_directions=K)
     state = strategy.init(directions, v_init)
     cand, k, beta, state = strategy.ask(state, key)
-    state = strategy.tell(state, k, beta, fitness)            # or num_elites=n (data)
+    state = strategy.tell(state, k, beta, fitness)            # or elites=n (data)
 """
 
 from __future__ import annotations
@@ -91,8 +91,8 @@ class TSCEM:
 
     Attributes:
       num_directions: K, number of semantic directions.
-      popsize: candidates per iteration (paper: 20).
-      num_elites: elites refitting the distribution (paper: 5).
+      population: candidates per iteration (paper: 20).
+      elites: elites refitting the distribution (paper: 5).
       init_sigma_beta: initial std of the editing scale (latent units).
       init_mu_beta: initial mean of the editing scale.
       min_sigma_k: floor on sigma_k (index units), keeps some exploration across directions.
@@ -101,8 +101,8 @@ class TSCEM:
     """
 
     num_directions: int
-    popsize: int = 20
-    num_elites: int = 5
+    population: int = 20
+    elites: int = 5
     init_sigma_beta: float = 1.0
     init_mu_beta: float = 0.0
     min_sigma_k: float = 0.1
@@ -112,9 +112,9 @@ class TSCEM:
     def __post_init__(self):
         if self.num_directions < 1:
             raise ValueError(f"TSCEM: num_directions must be >= 1, got {self.num_directions}")
-        if not 1 <= self.num_elites <= self.popsize:
+        if not 1 <= self.elites <= self.population:
             raise ValueError(
-                f"TSCEM: need 1 <= num_elites <= popsize, got {self.num_elites}, {self.popsize}"
+                f"TSCEM: need 1 <= elites <= population, got {self.elites}, {self.population}"
             )
         if not 0.0 <= self.alpha < 1.0:
             raise ValueError(f"TSCEM: alpha must be in [0, 1), got {self.alpha}")
@@ -129,7 +129,7 @@ class TSCEM:
         return _init(self, jnp.asarray(directions, jnp.float32), jnp.asarray(v_init, jnp.float32))
 
     def ask(self, state: TSCEMState, key: jax.Array):
-        """Samples `popsize` candidates.
+        """Samples `population` candidates.
 
         Returns:
           `(candidates [P, D], k [P] int32, beta [P], state)`; the state is returned unchanged
@@ -143,34 +143,32 @@ class TSCEM:
         k: jax.Array,
         beta: jax.Array,
         fitness: jax.Array,
-        num_elites: int | jax.Array | None = None,
+        elites: int | jax.Array | None = None,
     ) -> TSCEMState:
-        """Refits the distribution to the top-`num_elites` candidates by fitness (higher wins).
+        """Refits the distribution to the top-`elites` candidates by fitness (higher wins).
 
         Args:
           state: current state.
           k: `[P]` direction indices returned by `ask`.
           beta: `[P]` editing scales returned by `ask`.
           fitness: `[P]` fitness (negative alignment distance); non-finite ranks last.
-          num_elites: elites of this call, `1 <= n <= self.num_elites`, as data (an int or an
+          elites: elites of this call, `1 <= n <= self.elites`, as data (an int or an
             int `[]` array; traced values are clipped into the range): every count runs the
-            same compiled `tell`. None: `self.num_elites`.
+            same compiled `tell`. None: `self.elites`.
 
         Raises:
-          ValueError: a concrete `num_elites` outside `[1, self.num_elites]`.
+          ValueError: a concrete `elites` outside `[1, self.elites]`.
         """
-        if num_elites is None:
-            num_elites = self.num_elites
+        if elites is None:
+            elites = self.elites
         else:
             try:
-                n = int(num_elites)
+                n = int(elites)
             except jax.errors.ConcretizationTypeError:  # traced: clipped in `_tell_impl`
                 n = None
-            if n is not None and not 1 <= n <= self.num_elites:
-                raise ValueError(
-                    f"TSCEM.tell: num_elites must be in [1, {self.num_elites}], got {n}"
-                )
-        return _tell(self, state, k, beta, fitness, jnp.asarray(num_elites, jnp.int32))
+            if n is not None and not 1 <= n <= self.elites:
+                raise ValueError(f"TSCEM.tell: elites must be in [1, {self.elites}], got {n}")
+        return _tell(self, state, k, beta, fitness, jnp.asarray(elites, jnp.int32))
 
 
 def _init_impl(cfg: TSCEM, directions: jax.Array, v_init: jax.Array) -> TSCEMState:
@@ -191,9 +189,9 @@ def _init_impl(cfg: TSCEM, directions: jax.Array, v_init: jax.Array) -> TSCEMSta
 
 def _ask_impl(cfg: TSCEM, state: TSCEMState, key: jax.Array):
     key_k, key_b = jax.random.split(key)
-    raw_k = state.mu_k + state.sigma_k * jax.random.normal(key_k, (cfg.popsize,))
+    raw_k = state.mu_k + state.sigma_k * jax.random.normal(key_k, (cfg.population,))
     k = _round_clip(raw_k, cfg.num_directions)
-    beta = state.mu_beta + state.sigma_beta * jax.random.normal(key_b, (cfg.popsize,))
+    beta = state.mu_beta + state.sigma_beta * jax.random.normal(key_b, (cfg.population,))
     candidates = state.v_init[None, :] + beta[:, None] * state.directions[k]
     return candidates, k, beta, state
 
@@ -215,12 +213,12 @@ def _tell_impl(
     k: jax.Array,
     beta: jax.Array,
     fitness: jax.Array,
-    num_elites: jax.Array,
+    elites: jax.Array,
 ) -> TSCEMState:
     fitness = jnp.where(jnp.isfinite(fitness), fitness, -jnp.inf)
-    elite_fit, idx = jax.lax.top_k(fitness, cfg.num_elites)
-    count = jnp.clip(num_elites, 1, cfg.num_elites)
-    mask = jnp.arange(cfg.num_elites) < count  # the first `count` of the sorted top
+    elite_fit, idx = jax.lax.top_k(fitness, cfg.elites)
+    count = jnp.clip(elites, 1, cfg.elites)
+    mask = jnp.arange(cfg.elites) < count  # the first `count` of the sorted top
     k_mean, k_std = _masked_mean_std(k[idx].astype(jnp.float32), mask, count)
     b_e = beta[idx]
     b_mean, b_std = _masked_mean_std(b_e, mask, count)

@@ -7,10 +7,10 @@
 2. `shard_map`: device `d` evaluates its slice `P / n` of the candidates where they live
    (with `make_mjx_evaluate`: the host loop's evaluation `cia_jax.adapt.evaluate.evaluate`
    with MJX rollouts: TrajGAN generate, feasible plans, rollout, IAAformer reward), keeps
-   its local top `m = min(num_elites, P / n)` by fitness, and only these are `all_gather`ed;
+   its local top `m = min(elites, P / n)` by fitness, and only these are `all_gather`ed;
 3. `TSCEM.tell` on the `n * m` gathered local winners. Every global elite is among its own
    device's top `m`: an element outside it is beaten by `m` others on its device, which for
-   `m = num_elites` excludes it from the global top `num_elites` (for `m = P / n` every
+   `m = elites` excludes it from the global top `elites` (for `m = P / n` every
    candidate is a local winner). `lax.top_k` breaks ties towards the lower index, locally and
    on the device-major gathered list alike, so the elites, their order and the refit
    distribution equal the single-device `iteration` exactly, up to the evaluation's own
@@ -80,7 +80,7 @@ def _single_impl(strategy, evaluate_fn, state, key, aux):
     out = evaluate_fn(aux, cand, k_eval)
     fitness = _fitness(out)
     fit = jnp.where(jnp.isfinite(fitness), fitness, -jnp.inf)
-    elite_fit, idx = jax.lax.top_k(fit, strategy.num_elites)
+    elite_fit, idx = jax.lax.top_k(fit, strategy.elites)
     new_state = strategy.tell(state, k, beta, fitness)
     metrics = {**_metrics(fitness), "fitness": fitness, **_extra(out)}
     return new_state, cand[idx], elite_fit, metrics
@@ -97,7 +97,7 @@ def iteration(
     """The single-device reference: `ask` -> `evaluate_fn` on all `P` candidates -> `tell`.
 
     Args:
-      strategy: the static `TSCEM` configuration (`popsize` = P).
+      strategy: the static `TSCEM` configuration (`population` = P).
       state: the current search distribution.
       key: PRNG key, split into the `ask` key and the evaluation key.
       evaluate_fn: `fn(aux, latents [B, 8], key) -> fitness [B]` (or a pytree with a
@@ -107,7 +107,7 @@ def iteration(
 
     Returns:
       `(new_state, elite_latents [E, 8], elite_fitness [E], metrics)`, elites best first
-      (E = `num_elites`, non-finite fitness reported as -inf); metrics: `best_fitness`,
+      (E = `elites`, non-finite fitness reported as -inf); metrics: `best_fitness`,
       `mean_fitness` (over finite ones), `n_finite`, `fitness [P]`, and `evaluation` (what
       `evaluate_fn` returned, batched over `P`) where it returned more than the fitness.
     """
@@ -116,8 +116,8 @@ def iteration(
 
 def _sharded_impl(strategy, evaluate_fn, mesh, state, key, aux):
     axis = mesh_axis(mesh)
-    b_local = check_divisible(strategy.popsize, mesh, "sharded_iteration popsize")
-    m = min(strategy.num_elites, b_local)
+    b_local = check_divisible(strategy.population, mesh, "sharded_iteration population")
+    m = min(strategy.elites, b_local)
     k_ask, k_eval = _split(key)
     cand, k, beta, _ = strategy.ask(state, k_ask)  # replicated: the single-device draw
 
@@ -150,8 +150,8 @@ def _sharded_impl(strategy, evaluate_fn, mesh, state, key, aux):
     )(aux, cand, k, beta, k_eval)
     rep = replicated(mesh)
     top_g, k_g, beta_g, cand_g = jax.lax.with_sharding_constraint(winners, rep)
-    gathered = dataclasses.replace(strategy, popsize=top_g.shape[0])
-    elite_fit, idx = jax.lax.top_k(top_g, strategy.num_elites)
+    gathered = dataclasses.replace(strategy, population=top_g.shape[0])
+    elite_fit, idx = jax.lax.top_k(top_g, strategy.elites)
     new_state = gathered.tell(state, k_g, beta_g, top_g)
     best, total, n_finite = stats
     metrics = {
@@ -192,9 +192,9 @@ def sharded_iteration(
     One compiled program per `(strategy, evaluate_fn, mesh)`.
 
     Raises:
-      ValueError: `strategy.popsize` is not divisible by the number of devices.
+      ValueError: `strategy.population` is not divisible by the number of devices.
     """
-    check_divisible(strategy.popsize, mesh, "sharded_iteration popsize")
+    check_divisible(strategy.population, mesh, "sharded_iteration population")
     return _sharded_jit(strategy, evaluate_fn, mesh)(state, key, aux)
 
 

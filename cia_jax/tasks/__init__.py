@@ -9,7 +9,7 @@ is `dataclasses.replace(TASKS["grasp"], name=..., ranges=...)`), `unregister(nam
 
 The human demonstrations and the robot scenes draw layouts from the same ranges, so that the
 relative motion of wrist and anchor transfers (Sec. 3.1). Evaluation layouts are fresh draws
-from the same ranges on seeds no demonstration uses (`experiments.pipeline.NOVEL_SEED_OFFSET`).
+from the same ranges on a random stream no demonstration uses (`cia_jax.seeds`, "novel_layouts").
 """
 
 from __future__ import annotations

@@ -28,7 +28,7 @@ def _fitness(cand, target):
 
 def test_converges_python_loop():
     directions, v_init, target = _problem()
-    strat = TSCEM(num_directions=K, popsize=64, num_elites=8)
+    strat = TSCEM(num_directions=K, population=64, elites=8)
     state = strat.init(directions, v_init)
     key = jax.random.PRNGKey(0)
     for _ in range(12):
@@ -45,7 +45,7 @@ def test_converges_python_loop():
 
 def test_converges_under_scan_and_matches_loop():
     directions, v_init, target = _problem(1)
-    strat = TSCEM(num_directions=K, popsize=64, num_elites=8, alpha=0.3)
+    strat = TSCEM(num_directions=K, population=64, elites=8, alpha=0.3)
     state0 = strat.init(directions, v_init)
     keys = jax.random.split(jax.random.PRNGKey(3), 15)
 
@@ -83,7 +83,7 @@ def _numpy_tell(mu_k, sig_k, mu_b, sig_b, k, beta, fitness, n_elite, alpha, floo
 @pytest.mark.parametrize("alpha", [0.0, 0.3])
 def test_tell_matches_numpy_reference(alpha):
     directions, v_init, _ = _problem(2)
-    strat = TSCEM(num_directions=K, popsize=20, num_elites=5, alpha=alpha)
+    strat = TSCEM(num_directions=K, population=20, elites=5, alpha=alpha)
     state = strat.init(directions, v_init)
     cand, k, beta, _ = strat.ask(state, jax.random.PRNGKey(7))
     rng = np.random.default_rng(0)
@@ -110,7 +110,7 @@ def test_tell_matches_numpy_reference(alpha):
 def test_sampling_statistics():
     """k ~ round(N(mu_k, sigma_k)) clipped; beta ~ N(mu_beta, sigma_beta)."""
     directions, v_init, _ = _problem(3)
-    strat = TSCEM(num_directions=K, popsize=4096, num_elites=5)
+    strat = TSCEM(num_directions=K, population=4096, elites=5)
     state = strat.init(directions, v_init).replace(
         mu_k=jnp.float32(1.2), sigma_k=jnp.float32(0.7), mu_beta=jnp.float32(-0.4),
         sigma_beta=jnp.float32(0.25),
@@ -130,13 +130,13 @@ def test_sampling_statistics():
 
 def test_second_call_compiles_nothing():
     directions, v_init, target = _problem(4)
-    strat = TSCEM(num_directions=K, popsize=20, num_elites=5)
+    strat = TSCEM(num_directions=K, population=20, elites=5)
     state = strat.init(directions, v_init)
     cand, k, beta, state = strat.ask(state, jax.random.PRNGKey(0))
     state = strat.tell(state, k, beta, _fitness(cand, target))
     sizes = (tscem._ask._cache_size(), tscem._tell._cache_size(), tscem._init._cache_size())
     # A new, equal strategy object (hash by value) and new values: no recompilation.
-    strat2 = TSCEM(num_directions=K, popsize=20, num_elites=5)
+    strat2 = TSCEM(num_directions=K, population=20, elites=5)
     state2 = strat2.init(directions + 0.0, v_init * 2.0)
     cand, k, beta, state2 = strat2.ask(state2, jax.random.PRNGKey(1))
     strat2.tell(state2, k, beta, _fitness(cand, target))
@@ -144,16 +144,16 @@ def test_second_call_compiles_nothing():
 
 
 def test_bad_config_is_one_line_error():
-    with pytest.raises(ValueError, match="num_elites"):
-        TSCEM(num_directions=3, popsize=4, num_elites=5)
+    with pytest.raises(ValueError, match="elites"):
+        TSCEM(num_directions=3, population=4, elites=5)
 
 
 @functools.partial(jax.jit, static_argnums=0)
 def _sliced_tell(cfg, state, k, beta, fitness):
-    """`tell` as it was before the elite mask (the reference): top `cfg.num_elites` of the
+    """`tell` as it was before the elite mask (the reference): top `cfg.elites` of the
     given candidates, plain `jnp.mean` / `jnp.std` of their `k` and `beta` (alpha = 0)."""
     fitness = jnp.where(jnp.isfinite(fitness), fitness, -jnp.inf)
-    elite_fit, idx = jax.lax.top_k(fitness, cfg.num_elites)
+    elite_fit, idx = jax.lax.top_k(fitness, cfg.elites)
     k_e, b_e = k[idx].astype(jnp.float32), beta[idx]
     improved = elite_fit[0] > state.best_fitness
     return state.replace(
@@ -169,28 +169,28 @@ def _sliced_tell(cfg, state, k, beta, fitness):
 
 
 def test_elite_count_as_data_equals_sliced_tell_and_compiles_once():
-    """The host loop's `tell`: `m` executed candidates padded to `popsize` with -inf fitness
-    and `num_elites=min(E, m)` as data equals the tell before the mask on the `m` executions
-    alone (popsize m, num_elites min(E, m)) value for value, and the numpy refit; every count
+    """The host loop's `tell`: `m` executed candidates padded to `population` with -inf fitness
+    and `elites=min(E, m)` as data equals the tell before the mask on the `m` executions
+    alone (population m, elites min(E, m)) value for value, and the numpy refit; every count
     runs one compiled `tell`."""
     directions, v_init, _ = _problem(5)
-    popsize, elites = 8, 3
-    strat = TSCEM(num_directions=K, popsize=popsize, num_elites=elites)
+    population, elites = 8, 3
+    strat = TSCEM(num_directions=K, population=population, elites=elites)
     state = strat.init(directions, v_init).replace(best_fitness=jnp.float32(-0.9))
     _, k, beta, _ = strat.ask(state, jax.random.PRNGKey(3))
     rng = np.random.default_rng(1)
-    fitness = rng.normal(size=popsize).astype(np.float32) - 1.0
+    fitness = rng.normal(size=population).astype(np.float32) - 1.0
     fitness[2] = -np.inf  # a refused execution
     fields = ("mu_k", "sigma_k", "mu_beta", "sigma_beta", "best_fitness", "best_k", "best_beta")
     sizes = None
-    for m in range(1, popsize + 1):
-        n, pad = min(elites, m), popsize - m
+    for m in range(1, population + 1):
+        n, pad = min(elites, m), population - m
         kp = jnp.concatenate([k[:m], jnp.zeros(pad, jnp.int32)])
         bp = jnp.concatenate([beta[:m], jnp.zeros(pad, jnp.float32)])
         fp = jnp.asarray(np.concatenate([fitness[:m], np.full(pad, -np.inf, np.float32)]))
-        got = strat.tell(state, kp, bp, fp, num_elites=n)
+        got = strat.tell(state, kp, bp, fp, elites=n)
         sizes = sizes or tscem._tell._cache_size()
-        sliced = TSCEM(num_directions=K, popsize=m, num_elites=n)
+        sliced = TSCEM(num_directions=K, population=m, elites=n)
         ref = _sliced_tell(sliced, state, k[:m], beta[:m], jnp.asarray(fitness[:m]))
         for name in fields:
             np.testing.assert_array_equal(
@@ -205,9 +205,9 @@ def test_elite_count_as_data_equals_sliced_tell_and_compiles_once():
     # Counts 1, 2 and 3 over eight calls: one compiled `tell`.
     assert tscem._tell._cache_size() == sizes
     # A traced count (inside the caller's jit) gives the same refit.
-    traced = jax.jit(lambda s, n: strat.tell(s, kp, bp, fp, num_elites=n))(state, 2)
-    ref = strat.tell(state, kp, bp, fp, num_elites=2)
+    traced = jax.jit(lambda s, n: strat.tell(s, kp, bp, fp, elites=n))(state, 2)
+    ref = strat.tell(state, kp, bp, fp, elites=2)
     np.testing.assert_array_equal(np.asarray(traced.mu_beta), np.asarray(ref.mu_beta))
     for bad in (0, elites + 1):
-        with pytest.raises(ValueError, match="num_elites"):
-            strat.tell(state, kp, bp, fp, num_elites=bad)
+        with pytest.raises(ValueError, match="elites"):
+            strat.tell(state, kp, bp, fp, elites=bad)

@@ -123,13 +123,13 @@ def _numpy_topk(fitness, latents, e):
 def check_tscem_synthetic():
     directions, v_init, aux = _problem()
     m8 = mesh.make_mesh(8)
-    for popsize, elites in ((64, 5), (16, 5)):  # local top 5 of 8 per device; all 2 per device
-        strategy = TSCEM(num_directions=5, popsize=popsize, num_elites=elites)
+    for population, elites in ((64, 5), (16, 5)):  # local top 5 of 8 per device; all 2 per device
+        strategy = TSCEM(num_directions=5, population=population, elites=elites)
         state0 = strategy.init(directions, v_init)
         runs = _run_both(strategy, state0, aux, _synthetic, m8, iters=3)
         n_ties = 0
         for it, (r1, r8) in enumerate(runs):
-            _compare_iteration(r1, r8, what=f"P={popsize} it={it}")
+            _compare_iteration(r1, r8, what=f"P={population} it={it}")
             # numpy reference of the selection on the sharded run's own candidates
             s_prev = state0 if it == 0 else runs[it - 1][1][0]
             kk = jax.random.fold_in(jax.random.key(0), it)
@@ -144,17 +144,17 @@ def check_tscem_synthetic():
             n_ties += len(finite) - len(np.unique(finite))
         assert n_ties > 0, "the synthetic fitness should produce ties"
     # A mesh of one device is the single-device iteration.
-    strategy = TSCEM(num_directions=5, popsize=16, num_elites=4)
+    strategy = TSCEM(num_directions=5, population=16, elites=4)
     state0 = strategy.init(directions, v_init)
     for r1, r8 in _run_both(strategy, state0, aux, _synthetic, mesh.make_mesh(1), iters=2):
         _compare_iteration(r1, r8, what="mesh of 1")
     try:
-        ptscem.sharded_iteration(TSCEM(5, popsize=12, num_elites=2), state0,
+        ptscem.sharded_iteration(TSCEM(5, population=12, elites=2), state0,
                                  jax.random.key(0), _synthetic, m8, aux)  # fmt: skip
     except ValueError as e:
-        assert "popsize" in str(e) and "12" in str(e)
+        assert "population" in str(e) and "12" in str(e)
     else:
-        raise AssertionError("popsize 12 on 8 devices must raise")
+        raise AssertionError("population 12 on 8 devices must raise")
 
 
 def _numpy_tell(k, beta, fitness, e, mu_sigma_floor=(0.1, 0.01)):
@@ -197,7 +197,7 @@ def check_tscem_mjx():
     evaluate = ptscem.make_mjx_evaluate("grasp", 2, iaa_cfg, n_demos=2)
     assert ptscem.make_mjx_evaluate("grasp", 2, iaa_cfg, n_demos=2) is evaluate
     directions, v_init, _ = _problem(k=4)
-    strategy = TSCEM(num_directions=4, popsize=8, num_elites=3)  # 1 per device
+    strategy = TSCEM(num_directions=4, population=8, elites=3)  # 1 per device
     state = strategy.init(directions, v_init * 0.3)
     m8 = mesh.make_mesh(8)
     for it in range(2):
@@ -303,7 +303,7 @@ def check_tscem_evaluate():
     m8 = mesh.make_mesh(8)
     key = jax.random.key(11)
 
-    strategy = TSCEM(num_directions=4, popsize=8, num_elites=3)
+    strategy = TSCEM(num_directions=4, population=8, elites=3)
     state = strategy.init(directions, v_init * 0.3)
     new, elites, elite_fit, met = ptscem.sharded_iteration(strategy, state, key, evaluate, m8, aux)
     sharded = met["evaluation"]
