@@ -37,6 +37,8 @@ lock: | $(BIN)/python
 
 lint: $(VENV)/.installed
 	$(BIN)/ruff check . && $(BIN)/ruff format --check .
+	@! grep -rn --include='*.py' -e '# fmt: skip' -e '# fmt: off' cia_jax experiments benchmarks tests \
+		|| (echo 'lint: ruff formats the whole tree; remove the # fmt: skip / off above' && false)
 
 clean:
 	rm -rf $(VENV) .pytest_cache

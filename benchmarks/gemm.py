@@ -151,12 +151,21 @@ def main(argv=None) -> dict:
         f"sum ({gflop:.2f} GFLOP, {args.variant}): "
         + ", ".join(f"{k} {v * 1e3:.2f} ms" for k, v in tot.items())
     )
-    payload = {"benchmark": "gemm", "device": info, "peaks": peaks, "variant": args.variant,
-               "batch": b, "m": args.m, "d": D, "rows": rows, "sum_s": tot,
-               "sum_gflop": gflop,
-               "flops_per_pair": {v: flops(args.m, args.m, v) for v in VARIANTS},
-               "notes": "jax_one_gemm: the same flops as one [B rows, inner] x [inner, cols] "
-               "GEMM (not the same result): XLA:CPU's GEMM speed without the batch"}  # fmt: skip
+    payload = {
+        "benchmark": "gemm",
+        "device": info,
+        "peaks": peaks,
+        "variant": args.variant,
+        "batch": b,
+        "m": args.m,
+        "d": D,
+        "rows": rows,
+        "sum_s": tot,
+        "sum_gflop": gflop,
+        "flops_per_pair": {v: flops(args.m, args.m, v) for v in VARIANTS},
+        "notes": "jax_one_gemm: the same flops as one [B rows, inner] x [inner, cols] "
+        "GEMM (not the same result): XLA:CPU's GEMM speed without the batch",
+    }
     name = f"gemm_{jax.default_backend()}" + ("_quick" if args.quick else "")
     name += "" if args.variant == "fused" else f"_{args.variant}"
     path = common.write_json(name, payload, args.out)

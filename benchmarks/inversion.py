@@ -66,13 +66,19 @@ def bench(params, b: int, restarts: int, max_steps: int, pool: int, bank: int, r
     ca = grad.lower(jnp.zeros((w, 8)), jnp.zeros((w, 3))).compile().cost_analysis()
     ca = (ca[0] if isinstance(ca, list) else ca) or {}
     return {
-        "B": b, **kw, "first_call_s": first_s, "median_s": med, "min_s": min(times),
-        "rounds": rounds, "targets_per_s": b / med, "best_restart_steps_sum": steps,
+        "B": b,
+        **kw,
+        "first_call_s": first_s,
+        "median_s": med,
+        "min_s": min(times),
+        "rounds": rounds,
+        "targets_per_s": b / med,
+        "best_restart_steps_sum": steps,
         "accepted_fraction": float(jnp.mean(inv.accepted(res.confidence))),
         "mean_loss_m": float(jnp.mean(res.loss)),
         "xla_flops_per_pool_step": float(ca.get("flops", 0.0)),
         "jax_compiles_while_timing": cc.count,
-    }  # fmt: skip
+    }
 
 
 def main(argv=None) -> dict:
@@ -106,9 +112,11 @@ def main(argv=None) -> dict:
         row = bench(params, b, r, steps, pool, bank, rounds=2 if args.quick else 3)
         rows.append(row)
         common.write_json(name, payload, args.out)  # after every row
-        print(f"invert B={b:5d} restarts={r} pool={pool:5d} {row['median_s']:8.3f} s "
-              f"{row['targets_per_s']:9.1f} targets/s accepted {row['accepted_fraction']:.2f}",
-              flush=True)  # fmt: skip
+        print(
+            f"invert B={b:5d} restarts={r} pool={pool:5d} {row['median_s']:8.3f} s "
+            f"{row['targets_per_s']:9.1f} targets/s accepted {row['accepted_fraction']:.2f}",
+            flush=True,
+        )
     print(f"wrote {common.write_json(name, payload, args.out)}", flush=True)
     return payload
 

@@ -94,8 +94,17 @@ def flops_bytes(name: str, mode: str, m: int, n: int, d: int, itemsize: int) -> 
         f = norm(m + n) + 2 * m * n * d + 5 * m * n + 2 * m * n + m
     else:
         keys = 3 * m + n
-        f = (norm(keys) + 2 * m * keys * d + 5 * m * n + 2 * m * n * (d + 1)
-             + norm(m) + 2 * m * m * d + 5 * m * m + m * n + 4 * m * keys)  # fmt: skip
+        f = (
+            norm(keys)
+            + 2 * m * keys * d
+            + 5 * m * n
+            + 2 * m * n * (d + 1)
+            + norm(m)
+            + 2 * m * m * d
+            + 5 * m * m
+            + m * n
+            + 4 * m * keys
+        )
     rows = {"tcc": m + n, "monotonic": m + n}.get(name, 3 * m + n)
     in_bytes = rows * d * itemsize
     if mode == "fwd":
@@ -172,8 +181,22 @@ def _check(name, mode, dtype, jax_out, torch_out) -> float:
     return float(np.max(np.abs(pairs[0][0] - pairs[0][1])))
 
 
-def bench_one(name, mode, b, m, dtype, *, device, torch_ok, compile_it, numpy_it, peaks, rounds,
-              target_s, precision):  # fmt: skip
+def bench_one(
+    name,
+    mode,
+    b,
+    m,
+    dtype,
+    *,
+    device,
+    torch_ok,
+    compile_it,
+    numpy_it,
+    peaks,
+    rounds,
+    target_s,
+    precision,
+):
     """Checks and times one configuration; returns a result row."""
     xs = _inputs(b, m)
     n = N_ARGS[name]
@@ -189,8 +212,18 @@ def bench_one(name, mode, b, m, dtype, *, device, torch_ok, compile_it, numpy_it
         g = jax_fn(name, mode, alt)
         common.block(g(*zs))
         impls[f"jax_{alt}"] = (lambda: g(*zs), common.block)
-    row = {"loss": name, "mode": mode, "B": b, "M": m, "N": m, "D": D, "dtype": dtype,
-           "precision": precision, "jax_impl": L.auto_impl(), "jax_first_call_s": compile_s}  # fmt: skip
+    row = {
+        "loss": name,
+        "mode": mode,
+        "B": b,
+        "M": m,
+        "N": m,
+        "D": D,
+        "dtype": dtype,
+        "precision": precision,
+        "jax_impl": L.auto_impl(),
+        "jax_first_call_s": compile_s,
+    }
     if torch_ok:
         timpls, touts = _torch_impls(name, mode, xs, device, dtype, compile_it)
         row["max_abs_diff_vs_torch"] = _check(name, mode, dtype, jout, touts["torch_eager"][0])
@@ -301,13 +334,19 @@ def main(argv=None) -> dict:
         "they are added to every grid without this flag; on a CPU TF32 is plain fp32",
     )
     ap.add_argument(
-        "--batches", type=int, nargs="+", default=list(GPU_BATCHES),
+        "--batches",
+        type=int,
+        nargs="+",
+        default=list(GPU_BATCHES),
         help="batch sizes B of the GPU rows (default %(default)s)",
-    )  # fmt: skip
+    )
     ap.add_argument(
-        "--lengths", type=int, nargs="+", default=list(GPU_LENGTHS),
+        "--lengths",
+        type=int,
+        nargs="+",
+        default=list(GPU_LENGTHS),
         help="sequence lengths M = N of the GPU rows (default %(default)s)",
-    )  # fmt: skip
+    )
     ap.add_argument(
         "--no-tune-allocator",
         action="store_true",
@@ -384,10 +423,21 @@ def main(argv=None) -> dict:
         )
         try:
             with ctx:
-                row = bench_one(name_, mode, b, m, dt, device=device, torch_ok=torch_ok,
-                                compile_it=comp, numpy_it=not gpu and dtype == "float32",
-                                peaks=peaks, rounds=args.rounds,
-                                target_s=target_s, precision=precision)  # fmt: skip
+                row = bench_one(
+                    name_,
+                    mode,
+                    b,
+                    m,
+                    dt,
+                    device=device,
+                    torch_ok=torch_ok,
+                    compile_it=comp,
+                    numpy_it=not gpu and dtype == "float32",
+                    peaks=peaks,
+                    rounds=args.rounds,
+                    target_s=target_s,
+                    precision=precision,
+                )
         except Exception as e:  # record and go on: one failing row must not lose the others
             kind = "ASSERTION FAILED" if isinstance(e, AssertionError) else type(e).__name__
             errors.append(f"{name_} {mode} B={b} M={m} {dtype}: {kind}: {e}"[:500])
@@ -395,10 +445,13 @@ def main(argv=None) -> dict:
             continue
         rows.append(row)
         sp = " ".join(f"{k}={v:.2f}x" for k, v in row["speedup_vs"].items())
-        print(f"{name_:9s} {mode:7s} B={b:5d} M={m:3d} {dtype:8s} jax "
-              f"{row['impls']['jax']['median_s'] * 1e3:9.3f} ms "
-              f"{row['impls']['jax']['pairs_per_s']:11.0f} pairs/s "
-              f"roof {row['impls']['jax']['roofline_fraction']:.3f}  speedup {sp}", flush=True)  # fmt: skip
+        print(
+            f"{name_:9s} {mode:7s} B={b:5d} M={m:3d} {dtype:8s} jax "
+            f"{row['impls']['jax']['median_s'] * 1e3:9.3f} ms "
+            f"{row['impls']['jax']['pairs_per_s']:11.0f} pairs/s "
+            f"roof {row['impls']['jax']['roofline_fraction']:.3f}  speedup {sp}",
+            flush=True,
+        )
         path = common.write_json(name, payload, args.out)  # after every row: partial runs count
     path = common.write_json(name, payload, args.out)
     print(f"wrote {path}", flush=True)

@@ -65,10 +65,16 @@ def bench_mjx(batch: int, steps: int, substeps: int, repeats: int, impl: str = "
     run_s = statistics.median(times)
     n = batch * steps * substeps
     return dict(
-        engine=f"mjx-{impl}", batch=batch, rows=steps, substeps=substeps, physics_steps=n,
-        compile_s=compile_s, run_s=run_s, steps_per_s=n / run_s,
+        engine=f"mjx-{impl}",
+        batch=batch,
+        rows=steps,
+        substeps=substeps,
+        physics_steps=n,
+        compile_s=compile_s,
+        run_s=run_s,
+        steps_per_s=n / run_s,
         success_rate=float(np.mean(np.asarray(out.success))),
-    )  # fmt: skip
+    )
 
 
 def bench_c(batch: int, steps: int, substeps: int) -> list[dict]:
@@ -99,10 +105,16 @@ def bench_c(batch: int, steps: int, substeps: int) -> list[dict]:
     bare_s = time.perf_counter() - t0
     row = dict(batch=batch, rows=steps, substeps=substeps, physics_steps=n, compile_s=0.0)
     return [
-        dict(engine=f"mujoco-c batched rollout ({rollout._threads()} threads)", run_s=full_s,
-             steps_per_s=n / full_s, **row),
-        dict(engine="mujoco-c mj_step only (1 thread)", run_s=bare_s, steps_per_s=n / bare_s, **row),
-    ]  # fmt: skip
+        dict(
+            engine=f"mujoco-c batched rollout ({rollout._threads()} threads)",
+            run_s=full_s,
+            steps_per_s=n / full_s,
+            **row,
+        ),
+        dict(
+            engine="mujoco-c mj_step only (1 thread)", run_s=bare_s, steps_per_s=n / bare_s, **row
+        ),
+    ]
 
 
 def main(argv=None) -> dict:
@@ -142,10 +154,16 @@ def main(argv=None) -> dict:
         for r in rows[-2:]:
             print(json.dumps(r), flush=True)
     result = dict(
-        task=TASK, device=str(jax.devices()[0]), backend=jax.default_backend(),
-        cpu_count=os.cpu_count(), machine=platform.machine(), jax=jax.__version__,
-        mujoco=mujoco.__version__, timestep=float(scenes.mj_model(TASK).opt.timestep), rows=rows,
-    )  # fmt: skip
+        task=TASK,
+        device=str(jax.devices()[0]),
+        backend=jax.default_backend(),
+        cpu_count=os.cpu_count(),
+        machine=platform.machine(),
+        jax=jax.__version__,
+        mujoco=mujoco.__version__,
+        timestep=float(scenes.mj_model(TASK).opt.timestep),
+        rows=rows,
+    )
     path = Path(args.out) if args.out else RESULTS / out
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(json.dumps(result, indent=1))

@@ -36,8 +36,11 @@ def main(argv=None) -> int:
     jax.config.update("jax_compilation_cache_dir", cache)
 
     if not common.have_torch():
-        print("benchmarks.run: torch is not installed (pip install -e '.[bench]'); the "
-              "PyTorch comparisons are skipped", file=sys.stderr)  # fmt: skip
+        print(
+            "benchmarks.run: torch is not installed (pip install -e '.[bench]'); the "
+            "PyTorch comparisons are skipped",
+            file=sys.stderr,
+        )
     failed, times = [], {}
     t_all = time.perf_counter()
     for name in args.only or BENCHMARKS:

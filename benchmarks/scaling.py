@@ -46,13 +46,19 @@ from cia_jax.trajgan.model import TrajGANConfig
 
 def tscem_setup(task: str, population: int, steps: int, substeps: int, quick: bool):
     """`(strategy, state, evaluate_fn, aux)` of one TS-CEM configuration."""
-    gan_cfg = dataclasses.replace(TrajGANConfig.quick() if quick else TrajGANConfig(), steps=steps,
-                                  tokens=min(16, steps))  # fmt: skip
+    gan_cfg = dataclasses.replace(
+        TrajGANConfig.quick() if quick else TrajGANConfig(), steps=steps, tokens=min(16, steps)
+    )
     iaa_cfg = IAAConfig(window=7, dim=32, heads=2, temporal_layers=1) if quick else IAAConfig()
     iaa = init_params(iaa_cfg, jax.random.key(4))
     humans = jax.tree.map(jnp.asarray, common.random_priors(8, steps, seed=5))
-    aux = ptscem.MJXAux(make_params(gan_cfg), iaa, embed_batch(iaa, humans, iaa_cfg),
-                        humans.mask, scenes.sample_layout(task, jax.random.key(7)))  # fmt: skip
+    aux = ptscem.MJXAux(
+        make_params(gan_cfg),
+        iaa,
+        embed_batch(iaa, humans, iaa_cfg),
+        humans.mask,
+        scenes.sample_layout(task, jax.random.key(7)),
+    )
     q, _ = np.linalg.qr(np.random.default_rng(6).normal(size=(8, 6)))
     strategy = TSCEM(
         num_directions=6, population=population, elites=max(1, min(20, population // 4))
@@ -81,14 +87,23 @@ def bench_tscem(task, population, steps, substeps, quick, devices, rounds) -> li
     rows = []
     for n in devices:
         med = float(np.median(times[n]))
-        rows.append({
-            "what": "tscem_iteration", "devices": n, "population": population,
-            "per_device": population // n, "traj_steps": steps, "substeps": substeps,
-            "first_call_s": first[n], "median_s": med, "min_s": min(times[n]),
-            "rounds": rounds, "candidates_per_s": population / med,
-            "fitness_finite": bool(np.all(np.isfinite(fit))),
-            "jax_compiles_while_timing": cc.count,
-        })  # fmt: skip
+        rows.append(
+            {
+                "what": "tscem_iteration",
+                "devices": n,
+                "population": population,
+                "per_device": population // n,
+                "traj_steps": steps,
+                "substeps": substeps,
+                "first_call_s": first[n],
+                "median_s": med,
+                "min_s": min(times[n]),
+                "rounds": rounds,
+                "candidates_per_s": population / med,
+                "fitness_finite": bool(np.all(np.isfinite(fit))),
+                "jax_compiles_while_timing": cc.count,
+            }
+        )
     return _speedups(rows, "candidates_per_s")
 
 
@@ -107,19 +122,31 @@ def bench_align(pairs, videos, frames, method, quick, devices, rounds) -> list[d
         common.block(step(st, dat, keys[0]))
         first[n] = time.perf_counter() - t0
         it = iter(range(10**9))
-        impls[n] = (lambda step=step, st=st, dat=dat, it=it, keys=keys:
-                    step(st, dat, keys[next(it) % 64]), common.block)  # fmt: skip
+        impls[n] = (
+            lambda step=step, st=st, dat=dat, it=it, keys=keys: step(st, dat, keys[next(it) % 64]),
+            common.block,
+        )
     with common.CompileCounter() as cc:
         res = common.interleaved(impls, rounds=rounds, target_s=0.2)
     assert cc.count == 0, f"scaling align: {cc.count} compilations while timing"
     rows = []
     for n in devices:
-        rows.append({
-            "what": "align_train_step", "devices": n, "pairs": pairs, "per_device": pairs // n,
-            "frames": frames, "videos": videos, "method": method,
-            "model": dataclasses.asdict(cfg.model), "first_call_s": first[n], **res[n],
-            "pairs_per_s": pairs / res[n]["median_s"], "jax_compiles_while_timing": cc.count,
-        })  # fmt: skip
+        rows.append(
+            {
+                "what": "align_train_step",
+                "devices": n,
+                "pairs": pairs,
+                "per_device": pairs // n,
+                "frames": frames,
+                "videos": videos,
+                "method": method,
+                "model": dataclasses.asdict(cfg.model),
+                "first_call_s": first[n],
+                **res[n],
+                "pairs_per_s": pairs / res[n]["median_s"],
+                "jax_compiles_while_timing": cc.count,
+            }
+        )
     return _speedups(rows, "pairs_per_s")
 
 
@@ -134,8 +161,13 @@ def _speedups(rows: list[dict], rate: str) -> list[dict]:
 def main(argv=None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--quick", action="store_true", help="tiny shapes (proves the script runs)")
-    ap.add_argument("--devices", type=int, nargs="*", default=None,
-                    help="device counts (default: 1 and all local devices)")  # fmt: skip
+    ap.add_argument(
+        "--devices",
+        type=int,
+        nargs="*",
+        default=None,
+        help="device counts (default: 1 and all local devices)",
+    )
     ap.add_argument(
         "--population", "--popsize", type=int, default=None, help="TS-CEM candidates per iteration"
     )
@@ -181,17 +213,23 @@ def main(argv=None) -> dict:
         payload["rows"] += rows
         common.write_json(name, payload, args.out)
         for r in rows:
-            print(f"tscem P={population} devices={r['devices']} {r['median_s']:.3f} s/iter "
-                  f"{r['candidates_per_s']:.1f} candidates/s speedup {r['speedup_vs_1']:.2f} "
-                  f"compile {r['first_call_s']:.1f} s", flush=True)  # fmt: skip
+            print(
+                f"tscem P={population} devices={r['devices']} {r['median_s']:.3f} s/iter "
+                f"{r['candidates_per_s']:.1f} candidates/s speedup {r['speedup_vs_1']:.2f} "
+                f"compile {r['first_call_s']:.1f} s",
+                flush=True,
+            )
     if "align" not in args.skip:
         frames, videos = (8, 12) if args.quick else (24, 24)
         rows = bench_align(pairs, videos, frames, args.method, args.quick, devices, rounds)
         payload["rows"] += rows
         for r in rows:
-            print(f"align pairs={pairs} devices={r['devices']} {r['median_s'] * 1e3:.1f} ms "
-                  f"{r['pairs_per_s']:.1f} pairs/s speedup {r['speedup_vs_1']:.2f} "
-                  f"compile {r['first_call_s']:.1f} s", flush=True)  # fmt: skip
+            print(
+                f"align pairs={pairs} devices={r['devices']} {r['median_s'] * 1e3:.1f} ms "
+                f"{r['pairs_per_s']:.1f} pairs/s speedup {r['speedup_vs_1']:.2f} "
+                f"compile {r['first_call_s']:.1f} s",
+                flush=True,
+            )
     print(f"wrote {common.write_json(name, payload, args.out)}", flush=True)
     return payload
 

@@ -99,9 +99,12 @@ def main(argv=None) -> dict:
         row = bench_pairs(p, data, peaks, rounds=3 if args.quick else 5, target_s=0.2, model=model)
         rows.append(row)
         common.write_json(name, payload, args.out)  # after every row
-        print(f"train_step pairs={p:5d} {row['median_s'] * 1e3:9.2f} ms "
-              f"{row['pairs_per_s']:9.1f} pairs/s compile {row['compile_s']:.1f} s "
-              f"roof {row['roofline_fraction'] or 0:.4f}", flush=True)  # fmt: skip
+        print(
+            f"train_step pairs={p:5d} {row['median_s'] * 1e3:9.2f} ms "
+            f"{row['pairs_per_s']:9.1f} pairs/s compile {row['compile_s']:.1f} s "
+            f"roof {row['roofline_fraction'] or 0:.4f}",
+            flush=True,
+        )
     print(f"wrote {common.write_json(name, payload, args.out)}", flush=True)
     return payload
 

@@ -43,8 +43,9 @@ def build(
     task: str, population: int, steps: int, substeps: int, quick: bool, rollouts: str = "mjx"
 ):
     """`(iteration, rollout_only, state, args)` for one benchmark configuration."""
-    gan_cfg = dataclasses.replace(TrajGANConfig.quick() if quick else TrajGANConfig(), steps=steps,
-                                  tokens=min(16, steps))  # fmt: skip
+    gan_cfg = dataclasses.replace(
+        TrajGANConfig.quick() if quick else TrajGANConfig(), steps=steps, tokens=min(16, steps)
+    )
     gan = make_params(gan_cfg)
     iaa_cfg = IAAConfig(window=7, dim=32, heads=2, temporal_layers=1) if quick else IAAConfig()
     iaa = init_params(iaa_cfg, jax.random.key(4))
@@ -93,16 +94,24 @@ def bench(task, population, steps, substeps, quick, rounds, rollouts="mjx"):
     med, ro = float(np.median(it_times)), float(np.median(ro_times))
     phys = population * steps * substeps
     return {
-        "task": task, "population": population, "traj_steps": steps, "substeps": substeps, "rollouts": rollouts,
-        "first_call_s": first_s, "rollout_first_call_s": rollout_first_s,
-        "median_s": med, "min_s": min(it_times), "rounds": rounds,
+        "task": task,
+        "population": population,
+        "traj_steps": steps,
+        "substeps": substeps,
+        "rollouts": rollouts,
+        "first_call_s": first_s,
+        "rollout_first_call_s": rollout_first_s,
+        "median_s": med,
+        "min_s": min(it_times),
+        "rounds": rounds,
         "candidates_per_s": population / med,
-        "rollout_median_s": ro, "rollout_share": ro / med,
+        "rollout_median_s": ro,
+        "rollout_share": ro / med,
         "physics_steps_per_s_in_iteration": phys / med,
         "rollout_physics_steps_per_s": phys / ro,
         "fitness_finite": bool(np.all(np.isfinite(np.asarray(fit)))),
         "jax_compiles_while_timing": cc.count,
-    }  # fmt: skip
+    }
 
 
 def main(argv=None) -> dict:
@@ -118,10 +127,19 @@ def main(argv=None) -> dict:
         help="TS-CEM candidates per iteration (RunConfig.adapt.population)",
     )
     ap.add_argument("--out", default=None)
-    ap.add_argument("--rollout-batches", type=int, nargs="*", default=[],
-                    help="also time bare MJX rollouts at these batches (benchmarks.rollouts.bench_mjx)")  # fmt: skip
-    ap.add_argument("--rollouts", choices=("mjx", "c"), default="mjx",
-                    help="candidates rolled out batched in MJX or one by one on MuJoCo C (the CPU host's choice)")  # fmt: skip
+    ap.add_argument(
+        "--rollout-batches",
+        type=int,
+        nargs="*",
+        default=[],
+        help="also time bare MJX rollouts at these batches (benchmarks.rollouts.bench_mjx)",
+    )
+    ap.add_argument(
+        "--rollouts",
+        choices=("mjx", "c"),
+        default="mjx",
+        help="candidates rolled out batched in MJX or one by one on MuJoCo C (the CPU host's choice)",
+    )
     args = ap.parse_args(argv)
     common.tune_allocator()  # see common.tune_allocator
     gpu = jax.default_backend() == "gpu"
@@ -147,9 +165,12 @@ def main(argv=None) -> dict:
         row = bench(args.task, p, steps, sub, args.quick, rounds=rounds, rollouts=args.rollouts)
         rows.append(row)
         common.write_json(name, payload, args.out)  # after every row
-        print(f"tscem {args.task} {args.rollouts} P={p:5d} steps={steps}x{sub} {row['median_s']:8.3f} s/iter "
-              f"{row['candidates_per_s']:9.1f} candidates/s rollout share "
-              f"{row['rollout_share']:.2f} compile {row['first_call_s']:.1f} s", flush=True)  # fmt: skip
+        print(
+            f"tscem {args.task} {args.rollouts} P={p:5d} steps={steps}x{sub} {row['median_s']:8.3f} s/iter "
+            f"{row['candidates_per_s']:9.1f} candidates/s rollout share "
+            f"{row['rollout_share']:.2f} compile {row['first_call_s']:.1f} s",
+            flush=True,
+        )
     for b in args.rollout_batches:  # the sim helper's rollout benchmark, same process
         from benchmarks.rollouts import bench_mjx
 

@@ -108,7 +108,9 @@ def restore_newest(mngr: ocp.CheckpointManager, target, who: str = "[checkpoint]
                     f"{path}: unreadable checkpoint ({type(e).__name__}) and cannot move it aside: {err}"
                 ) from e
             reason = str(e).splitlines()[0][:160] if str(e) else type(e).__name__
-            sys.stderr.write(f"{who} {path}: checkpoint step {step} unreadable ({reason}); "
-                             f"moved to {aside.name}, trying an older one\n")  # fmt: skip
+            sys.stderr.write(
+                f"{who} {path}: checkpoint step {step} unreadable ({reason}); "
+                f"moved to {aside.name}, trying an older one\n"
+            )
             mngr.reload()
     return target, None

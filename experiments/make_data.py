@@ -63,8 +63,13 @@ def main(argv: list[str] | None = None) -> int:
     videos = generate_arrays(args.task, args.n, args.seed)
     for i, v in enumerate(videos):
         arrays = {k: a for k, a in v.items() if k not in EXTRA_KEYS}
-        save_priors(args.out / f"{args.task}_{args.seed:04d}_{i:05d}.npz", arrays, task=args.task,
-                    source=f"synthetic:seed={args.seed}:video={i}", fps=FPS)  # fmt: skip
+        save_priors(
+            args.out / f"{args.task}_{args.seed:04d}_{i:05d}.npz",
+            arrays,
+            task=args.task,
+            source=f"synthetic:seed={args.seed}:video={i}",
+            fps=FPS,
+        )
     print(f"wrote {len(videos)} {args.task} priors files to {args.out}")
     if args.plot:
         print(f"wrote {plot_videos(videos, args.task, args.out / f'{args.task}_trajectories.png')}")

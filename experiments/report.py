@@ -1,4 +1,6 @@
 """The run report: `WORKDIR/report.html`, one self-contained page (no network access).
+About 460 lines because the page carries its own CSS, tables and embedded figures, and each
+figure is drawn from the run's files here rather than read from elsewhere.
 
     python -m experiments.report WORKDIR      # (re)writes WORKDIR/report.html
 
@@ -27,8 +29,11 @@ from pathlib import Path
 
 import numpy as np
 
-LABELS = {"no_iteration": "CIA without iteration", "iteration_1": "CIA with 1 iteration",
-          "iteration_2": "CIA with 2 iterations"}  # fmt: skip
+LABELS = {
+    "no_iteration": "CIA without iteration",
+    "iteration_1": "CIA with 1 iteration",
+    "iteration_2": "CIA with 2 iterations",
+}
 
 CSS = """
 body{font-family:system-ui,-apple-system,Segoe UI,Helvetica,Arial,sans-serif;margin:24px auto;
@@ -105,8 +110,12 @@ def elite_stats(cands: list[dict], elites: int, num_directions: int) -> dict | N
     ne = min(elites, len(cands))
     elite = np.argsort(-rew, kind="stable")[:ne]
     cem = TSCEM(num_directions=num_directions, population=len(cands), elites=ne)
-    st = cem.tell(cem.init(jnp.zeros((num_directions, 8)), jnp.zeros(8)), jnp.asarray(k), jnp.asarray(beta),
-                  jnp.asarray(rew))  # fmt: skip
+    st = cem.tell(
+        cem.init(jnp.zeros((num_directions, 8)), jnp.zeros(8)),
+        jnp.asarray(k),
+        jnp.asarray(beta),
+        jnp.asarray(rew),
+    )
     fin = rew[np.isfinite(rew)]
     return {
         "executed": len(cands),
@@ -116,9 +125,11 @@ def elite_stats(cands: list[dict], elites: int, num_directions: int) -> dict | N
         "elite_reward_max": float(rew[elite].max()),
         "elite_succeeded": int(sum(bool(cands[i]["success"]) for i in elite)),
         "elite_k": [int(k[i]) for i in elite],
-        "mu_k": float(st.mu_k), "sigma_k": float(st.sigma_k),
-        "mu_beta": float(st.mu_beta), "sigma_beta": float(st.sigma_beta),
-    }  # fmt: skip
+        "mu_k": float(st.mu_k),
+        "sigma_k": float(st.sigma_k),
+        "mu_beta": float(st.mu_beta),
+        "sigma_beta": float(st.sigma_beta),
+    }
 
 
 def reward_plot(per_trial: list[dict], iterations: int) -> str:
@@ -143,10 +154,20 @@ def reward_plot(per_trial: list[dict], iterations: int) -> str:
         ]
         for it, r, m in recs:
             if r is not None and r["reward"] is not None:
-                ax.scatter(t + (it - 1) * 0.15, r["reward"], s=46, marker=m, c=col(r["success"]),
-                           edgecolors="k", lw=0.8)  # fmt: skip
-    ax.set(xlabel="trial", ylabel="reward (negative alignment distance)",
-           title="green: succeeded, red: failed; square: G(v_init), diamond: policy, dot: candidate")  # fmt: skip
+                ax.scatter(
+                    t + (it - 1) * 0.15,
+                    r["reward"],
+                    s=46,
+                    marker=m,
+                    c=col(r["success"]),
+                    edgecolors="k",
+                    lw=0.8,
+                )
+    ax.set(
+        xlabel="trial",
+        ylabel="reward (negative alignment distance)",
+        title="green: succeeded, red: failed; square: G(v_init), diamond: policy, dot: candidate",
+    )
     ax.title.set_fontsize(9)
     ax.set_xticks([ex["trial"] for ex in per_trial])
     ax.grid(alpha=0.3)
@@ -201,13 +222,18 @@ def render_report(
     ]
     h = [f"<h1>cia-jax run: {_esc(task)}</h1>"]
     state = "complete" if results.get("complete", True) else "in progress (partial results)"
-    h.append(f'<p class="muted">{results["trials"]} trials, {state}; hardware {_esc(results.get("hardware"))}, '
-             f'candidates rolled out on {_esc(results.get("rollouts"))}. Wall time: '
-             + ", ".join(f"{_esc(k)} {v:.1f} s" for k, v in results.get("wall_time_s", {}).items()) + "</p>")  # fmt: skip
+    h.append(
+        f'<p class="muted">{results["trials"]} trials, {state}; hardware {_esc(results.get("hardware"))}, '
+        f"candidates rolled out on {_esc(results.get('rollouts'))}. Wall time: "
+        + ", ".join(f"{_esc(k)} {v:.1f} s" for k, v in results.get("wall_time_s", {}).items())
+        + "</p>"
+    )
     if "video_s" in results.get("wall_time_s", {}) and results["wall_time_s"].get("total_s"):
         w = results["wall_time_s"]
-        h.append(f'<p class="muted">Rendering the videos took {100 * w["video_s"] / w["total_s"]:.1f} % '
-                 "of the run.</p>")  # fmt: skip
+        h.append(
+            f'<p class="muted">Rendering the videos took {100 * w["video_s"] / w["total_s"]:.1f} % '
+            "of the run.</p>"
+        )
     h.append("<h2>Success</h2>")
     h.append(
         _table(
@@ -228,13 +254,21 @@ def render_report(
         ]
         cells.append("rejected by inversion" if r.get("rejected") else "")
         trows.append(cells)
-    head = ["trial", "confidence", "inversion error (m)", *[LABELS.get(k, k) for k in names],
-            *[f"executed, iter {i}" for i in range(1, iters + 1)], "note"]  # fmt: skip
+    head = [
+        "trial",
+        "confidence",
+        "inversion error (m)",
+        *[LABELS.get(k, k) for k in names],
+        *[f"executed, iter {i}" for i in range(1, iters + 1)],
+        "note",
+    ]
     h.append(_table(head, trows))
     h.append("<h2>Reward vs success, per trial</h2>")
-    h.append(f'<figure><img alt="reward vs success per trial" src="{reward_plot(per_trial, iters)}">'
-             "<figcaption>Every execution on the robot adapter, by trial; the reward is what "
-             "TS-CEM ranks by.</figcaption></figure>")  # fmt: skip
+    h.append(
+        f'<figure><img alt="reward vs success per trial" src="{reward_plot(per_trial, iters)}">'
+        "<figcaption>Every execution on the robot adapter, by trial; the reward is what "
+        "TS-CEM ranks by.</figcaption></figure>"
+    )
     h.append("<h2>TS-CEM elites per iteration</h2>")
     ne, nd = int(config["adapt"]["elites"]), int(config["gan"]["directions"])
     srows, agg = [], {}
@@ -244,48 +278,114 @@ def render_report(
             if s is None:
                 continue
             agg.setdefault(it, []).append(s)
-            srows.append([str(ex["trial"]), str(it), str(s["executed"]), str(s["succeeded"]), _fmt(s["reward_mean"]),
-                          _fmt(s["elite_reward_mean"]), _fmt(s["elite_reward_max"]), str(s["elite_succeeded"]),
-                          " ".join(map(str, s["elite_k"])), _fmt(s["mu_k"], ".2f"), _fmt(s["sigma_k"], ".2f"),
-                          _fmt(s["mu_beta"], "+.2f"), _fmt(s["sigma_beta"], ".2f")])  # fmt: skip
+            srows.append(
+                [
+                    str(ex["trial"]),
+                    str(it),
+                    str(s["executed"]),
+                    str(s["succeeded"]),
+                    _fmt(s["reward_mean"]),
+                    _fmt(s["elite_reward_mean"]),
+                    _fmt(s["elite_reward_max"]),
+                    str(s["elite_succeeded"]),
+                    " ".join(map(str, s["elite_k"])),
+                    _fmt(s["mu_k"], ".2f"),
+                    _fmt(s["sigma_k"], ".2f"),
+                    _fmt(s["mu_beta"], "+.2f"),
+                    _fmt(s["sigma_beta"], ".2f"),
+                ]
+            )
     arows = []
     for it, ss in sorted(agg.items()):
         m = lambda k, ss=ss: float(np.mean([s[k] for s in ss if s[k] is not None]))
-        arows.append([str(it), str(len(ss)), _fmt(m("executed"), ".1f"),
-                      f'{sum(s["succeeded"] for s in ss)}/{sum(s["executed"] for s in ss)}',
-                      _fmt(m("elite_reward_mean")), f'{sum(s["elite_succeeded"] for s in ss)}',
-                      _fmt(m("sigma_k"), ".2f"), _fmt(m("sigma_beta"), ".2f")])  # fmt: skip
-    h.append('<p class="muted">Per iteration, over trials (elites: the best-rewarded executed '
-             f"candidates, {ne} a trial; refit: <code>TSCEM.tell</code> on them):</p>")  # fmt: skip
-    h.append(_table(["iteration", "trials", "executed (mean)", "candidates succeeded", "elite reward (mean)",
-                     "elites succeeded", "refit sigma_k (mean)", "refit sigma_beta (mean)"], arows))  # fmt: skip
-    h.append("<details><summary>per trial</summary>" + _table(
-        ["trial", "iter", "executed", "succeeded", "reward mean", "elite reward mean", "elite reward max",
-         "elites succeeded", "elite k", "mu_k", "sigma_k", "mu_beta", "sigma_beta"], srows, left=0) + "</details>")  # fmt: skip
+        arows.append(
+            [
+                str(it),
+                str(len(ss)),
+                _fmt(m("executed"), ".1f"),
+                f"{sum(s['succeeded'] for s in ss)}/{sum(s['executed'] for s in ss)}",
+                _fmt(m("elite_reward_mean")),
+                f"{sum(s['elite_succeeded'] for s in ss)}",
+                _fmt(m("sigma_k"), ".2f"),
+                _fmt(m("sigma_beta"), ".2f"),
+            ]
+        )
+    h.append(
+        '<p class="muted">Per iteration, over trials (elites: the best-rewarded executed '
+        f"candidates, {ne} a trial; refit: <code>TSCEM.tell</code> on them):</p>"
+    )
+    h.append(
+        _table(
+            [
+                "iteration",
+                "trials",
+                "executed (mean)",
+                "candidates succeeded",
+                "elite reward (mean)",
+                "elites succeeded",
+                "refit sigma_k (mean)",
+                "refit sigma_beta (mean)",
+            ],
+            arows,
+        )
+    )
+    h.append(
+        "<details><summary>per trial</summary>"
+        + _table(
+            [
+                "trial",
+                "iter",
+                "executed",
+                "succeeded",
+                "reward mean",
+                "elite reward mean",
+                "elite reward max",
+                "elites succeeded",
+                "elite k",
+                "mu_k",
+                "sigma_k",
+                "mu_beta",
+                "sigma_beta",
+            ],
+            srows,
+            left=0,
+        )
+        + "</details>"
+    )
     h.append("<h2>Execution videos</h2>")
     vids = videos.get("videos", [])
     if vids:
-        h.append('<p class="muted">Left: the policy replayed in MuJoCo C on the trial\'s scene, from the camera '
-                 "that records the robot's priors (tool point and object box of the logged priors drawn on). "
-                 "Right: the reward's closest human demonstration at the frame nearest in IAAformer "
-                 "embedding space.</p>")  # fmt: skip
+        h.append(
+            '<p class="muted">Left: the policy replayed in MuJoCo C on the trial\'s scene, from the camera '
+            "that records the robot's priors (tool point and object box of the logged priors drawn on). "
+            "Right: the reward's closest human demonstration at the frame nearest in IAAformer "
+            "embedding space.</p>"
+        )
         cells = []
         for v in vids:
-            cap = (f'trial {v["trial"]}, {"no iteration" if v["iteration"] == 0 else "iteration " + str(v["iteration"])}'
-                   f': reward {_fmt(v["reward"])}, success {"yes" if v["success"] else "no"}; '
-                   f'{v["frames"]} frames, {v["width"]}x{v["height"]}')  # fmt: skip
+            cap = (
+                f"trial {v['trial']}, {'no iteration' if v['iteration'] == 0 else 'iteration ' + str(v['iteration'])}"
+                f": reward {_fmt(v['reward'])}, success {'yes' if v['success'] else 'no'}; "
+                f"{v['frames']} frames, {v['width']}x{v['height']}"
+            )
             src = "videos/" + v["file"]
             poster = f' poster="videos/{_esc(v["poster"])}"' if v.get("poster") else ""
-            cells.append(f'<figure><video controls muted preload="metadata"{poster} width="{v["width"]}" '
-                         f'height="{v["height"]}"><source src="{_esc(src)}" type="video/mp4"></video>'
-                         f"<figcaption>{_esc(cap)}</figcaption></figure>")  # fmt: skip
+            cells.append(
+                f'<figure><video controls muted preload="metadata"{poster} width="{v["width"]}" '
+                f'height="{v["height"]}"><source src="{_esc(src)}" type="video/mp4"></video>'
+                f"<figcaption>{_esc(cap)}</figcaption></figure>"
+            )
         h.append('<div class="grid">' + "".join(cells) + "</div>")
     else:
         h.append(
             '<p class="muted">No videos in this run (<code>--no-video</code>, or not on the simulated robot).</p>'
         )
-    refused = [(ex["trial"], it, r["rejected"]) for ex in per_trial
-               for it, r in [(0, ex["init"]), *ex["policies"].items()] if r is not None and r.get("rejected")]  # fmt: skip
+    refused = [
+        (ex["trial"], it, r["rejected"])
+        for ex in per_trial
+        for it, r in [(0, ex["init"]), *ex["policies"].items()]
+        if r is not None and r.get("rejected")
+    ]
     if refused:
         h.append(
             '<p class="muted">Policies refused by the safety checks (never executed, no video):</p>'
@@ -298,16 +398,20 @@ def render_report(
     h.append("<h2>Training curves</h2>")
     if curves_uri:
         h.append(f'<figure><img alt="training curves" src="{curves_uri}"></figure>')
-    h.append('<p class="muted">TensorBoard event files: <code>tensorboard --logdir tensorboard</code> in the '
-             "workdir.</p>")  # fmt: skip
+    h.append(
+        '<p class="muted">TensorBoard event files: <code>tensorboard --logdir tensorboard</code> in the '
+        "workdir.</p>"
+    )
     h.append("<h2>Config</h2>")
     from experiments.workdir import flatten
 
     fields = flatten(config).items()
     h.append(_table(["field", "value"], [[_esc(k), _esc(v)] for k, v in fields]))
     body = "\n".join(h)
-    return (f'<!DOCTYPE html>\n<html lang="en"><head><meta charset="utf-8"><title>cia-jax {_esc(task)}</title>'
-            f"<style>{CSS}</style></head><body>\n{body}\n</body></html>\n")  # fmt: skip
+    return (
+        f'<!DOCTYPE html>\n<html lang="en"><head><meta charset="utf-8"><title>cia-jax {_esc(task)}</title>'
+        f"<style>{CSS}</style></head><body>\n{body}\n</body></html>\n"
+    )
 
 
 def _read_json(path: Path) -> dict:

@@ -50,10 +50,14 @@ def reward_ranking(records: list[dict]) -> dict:
             with_cand += 1
             top += bool(max(cand, key=lambda r: r["reward"])["success"])
     cand = [bool(r["success"]) for r in scored if r["kind"] == "candidate"]
-    return {"auc": float(np.mean(aucs)) if aucs else float("nan"), "auc_trials": len(aucs),
-            "top_candidate_success": top, "trials_with_candidates": with_cand,
-            "candidate_success": float(np.mean(cand)) if cand else float("nan"),
-            "executions": len(records)}  # fmt: skip
+    return {
+        "auc": float(np.mean(aucs)) if aucs else float("nan"),
+        "auc_trials": len(aucs),
+        "top_candidate_success": top,
+        "trials_with_candidates": with_cand,
+        "candidate_success": float(np.mean(cand)) if cand else float("nan"),
+        "executions": len(records),
+    }
 
 
 VARIANTS = (("head", False), ("head", True), ("recording", False), ("recording", True))
@@ -71,8 +75,11 @@ def auc_within_and_pooled(groups: list[np.ndarray], rewards: list[np.ndarray]) -
     ]
     y_all, r_all = np.concatenate(groups), np.concatenate(rewards)
     pooled = roc_auc_score(y_all, r_all) if 0 < y_all.sum() < len(y_all) else float("nan")
-    return {"within": float(np.mean(aucs)) if aucs else float("nan"), "layouts": len(aucs),
-            "pooled": float(pooled)}  # fmt: skip
+    return {
+        "within": float(np.mean(aucs)) if aucs else float("nan"),
+        "layouts": len(aucs),
+        "pooled": float(pooled),
+    }
 
 
 def scripted_check(
@@ -117,15 +124,24 @@ def scripted_check(
     head = jax.tree_util.tree_map(
         lambda x: jnp.broadcast_to(x, (len(names), *x.shape)), camera.head_camera()
     )
-    res = {"recording": rollout.rollout_c_batch(task, lays, trajs, substeps),
-           "head": rollout.rollout_c_batch(task, lays, trajs, substeps, cams=head)}  # fmt: skip
+    res = {
+        "recording": rollout.rollout_c_batch(task, lays, trajs, substeps),
+        "head": rollout.rollout_c_batch(task, lays, trajs, substeps, cams=head),
+    }
     success = np.asarray(res["recording"].success)
     assert np.array_equal(success, np.asarray(res["head"].success))  # the camera moves nothing
     per = len(names) // n_layouts
     groups = [success[i * per : (i + 1) * per] for i in range(n_layouts)]
-    row = {"task": task, "layouts": n_layouts, "executions": len(names), "quick": quick,
-           "success_by_execution": {n: float(np.mean([s for s, k in zip(success, names, strict=True) if k == n]))
-                                    for n in dict.fromkeys(names)}}  # fmt: skip
+    row = {
+        "task": task,
+        "layouts": n_layouts,
+        "executions": len(names),
+        "quick": quick,
+        "success_by_execution": {
+            n: float(np.mean([s for s, k in zip(success, names, strict=True) if k == n]))
+            for n in dict.fromkeys(names)
+        },
+    }
     k_trial = seeds.stream_key(cfg.seed, "adapt")
     for cam, two in VARIANTS:
         p = res[cam].priors
@@ -140,23 +156,31 @@ def scripted_check(
                 )
             )
         row[_name(cam, two)] = auc_within_and_pooled(groups, rewards)
-        row[_name(cam, two)]["mean_reward"] = {n: float(np.mean([r for r, k in zip(np.concatenate(rewards), names, strict=True) if k == n]))
-                                              for n in dict.fromkeys(names)}  # fmt: skip
+        row[_name(cam, two)]["mean_reward"] = {
+            n: float(
+                np.mean([r for r, k in zip(np.concatenate(rewards), names, strict=True) if k == n])
+            )
+            for n in dict.fromkeys(names)
+        }
     return row
 
 
 def scripted_markdown(rows: list[dict]) -> str:
     """One line per task: within-layout AUC (pooled AUC) per camera / reward variant."""
     head = " | ".join(_name(c, t) for c, t in VARIANTS)
-    lines = [f"| task | layouts (mixed) | success: replay, reference | {head} |",
-             "|---|---|---|" + "---|" * len(VARIANTS)]  # fmt: skip
+    lines = [
+        f"| task | layouts (mixed) | success: replay, reference | {head} |",
+        "|---|---|---|" + "---|" * len(VARIANTS),
+    ]
     for r in rows:
         s = r["success_by_execution"]
         cells = " | ".join(
             f"{r[_name(c, t)]['within']:.2f} ({r[_name(c, t)]['pooled']:.2f})" for c, t in VARIANTS
         )
-        lines.append(f"| {r['task']} | {r['layouts']} ({r[_name(*VARIANTS[0])]['layouts']}) "
-                     f"| {s['replay']:.2f}, {s['reference']:.2f} | {cells} |")  # fmt: skip
+        lines.append(
+            f"| {r['task']} | {r['layouts']} ({r[_name(*VARIANTS[0])]['layouts']}) "
+            f"| {s['replay']:.2f}, {s['reference']:.2f} | {cells} |"
+        )
     return "\n".join(lines) + "\n"
 
 
@@ -215,8 +239,10 @@ def main(argv: list[str] | None = None) -> int:
             return 2
         recs = [json.loads(line) for line in p.read_text().splitlines() if line.strip()]
         m = reward_ranking(recs)
-        print(f"| {p} | {m['auc']:.2f} ({m['auc_trials']}) | {m['top_candidate_success']}/{m['trials_with_candidates']} "
-              f"| {m['candidate_success']:.2f} | {m['executions']} |")  # fmt: skip
+        print(
+            f"| {p} | {m['auc']:.2f} ({m['auc_trials']}) | {m['top_candidate_success']}/{m['trials_with_candidates']} "
+            f"| {m['candidate_success']:.2f} | {m['executions']} |"
+        )
     return 0
 
 

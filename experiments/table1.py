@@ -56,18 +56,27 @@ from experiments.tables import (
 from experiments.trials import novel_layout, plan_dt
 from experiments.workdir import WorkdirError
 
-# Table I of the CIA paper, success rates out of 30 trials.
-PAPER_TABLE_I = {
-    "bc": {"grasp": 0.40, "open_drawer": 0.33, "open_fridge": 0.23, "wipe": 0.53, "close_drawer": 0.47, "close_fridge": 0.40},
-    "cql_cls": {"grasp": 0.37, "open_drawer": 0.20, "open_fridge": 0.17, "wipe": 0.47, "close_drawer": 0.33, "close_fridge": 0.37},
-    "cql_casa": {"grasp": 0.47, "open_drawer": 0.27, "open_fridge": 0.20, "wipe": 0.47, "close_drawer": 0.50, "close_fridge": 0.43},
-    "cql_ours": {"grasp": 0.57, "open_drawer": 0.40, "open_fridge": 0.27, "wipe": 0.57, "close_drawer": 0.57, "close_fridge": 0.53},
-    "no_iteration": {"grasp": 0.43, "open_drawer": 0.37, "open_fridge": 0.33, "wipe": 0.50, "close_drawer": 0.67, "close_fridge": 0.63},
-    "iteration_1": {"grasp": 0.77, "open_drawer": 0.63, "open_fridge": 0.57, "wipe": 0.73, "close_drawer": 0.83, "close_fridge": 0.87},
-    "iteration_2": {"grasp": 0.90, "open_drawer": 0.87, "open_fridge": 0.73, "wipe": 0.93, "close_drawer": 0.97, "close_fridge": 0.93},
-}  # fmt: skip
-LABELS = {"bc": "BC", "cql_cls": "CQL-CLS", "cql_casa": "CQL-CASA", "cql_ours": "CQL-ours",
-          "no_iteration": "CIA-w/o-Iter", "iteration_1": "CIA-w/-1Iter", "iteration_2": "CIA-w/-2Iter"}  # fmt: skip
+# Table I of the CIA paper, success rates out of 30 trials (real robot).
+_PAPER_TASKS = ("grasp", "open_drawer", "open_fridge", "wipe", "close_drawer", "close_fridge")
+_PAPER_ROWS = {
+    "bc": (0.40, 0.33, 0.23, 0.53, 0.47, 0.40),
+    "cql_cls": (0.37, 0.20, 0.17, 0.47, 0.33, 0.37),
+    "cql_casa": (0.47, 0.27, 0.20, 0.47, 0.50, 0.43),
+    "cql_ours": (0.57, 0.40, 0.27, 0.57, 0.57, 0.53),
+    "no_iteration": (0.43, 0.37, 0.33, 0.50, 0.67, 0.63),
+    "iteration_1": (0.77, 0.63, 0.57, 0.73, 0.83, 0.87),
+    "iteration_2": (0.90, 0.87, 0.73, 0.93, 0.97, 0.93),
+}
+PAPER_TABLE_I = {m: dict(zip(_PAPER_TASKS, r, strict=True)) for m, r in _PAPER_ROWS.items()}
+LABELS = {
+    "bc": "BC",
+    "cql_cls": "CQL-CLS",
+    "cql_casa": "CQL-CASA",
+    "cql_ours": "CQL-ours",
+    "no_iteration": "CIA-w/o-Iter",
+    "iteration_1": "CIA-w/-1Iter",
+    "iteration_2": "CIA-w/-2Iter",
+}
 BASELINES = ("bc", "cql_cls", "cql_casa", "cql_ours")
 SOURCES = {"cql_cls": "cls", "cql_casa": "casa", "cql_ours": "iaa"}
 

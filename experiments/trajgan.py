@@ -124,19 +124,27 @@ def main(argv=None) -> int:
     # Inversion with the task targets (object / handle / board points) as VE.
     res_task = invert(params, jnp.asarray(targets[n_train:], jnp.float32), jax.random.key(4))
     metrics = dict(
-        task=task, config=config_to_dict(config), n_train=int(n_train), n_held=int(len(held)),
-        train_seconds=train_s, mmd=mmd,
-        contact_mean_human=c_held.mean(0).tolist(), contact_std_human=c_held.std(0).tolist(),
-        contact_mean_gen=c_gen.mean(0).tolist(), contact_std_gen=c_gen.std(0).tolist(),
+        task=task,
+        config=config_to_dict(config),
+        n_train=int(n_train),
+        n_held=int(len(held)),
+        train_seconds=train_s,
+        mmd=mmd,
+        contact_mean_human=c_held.mean(0).tolist(),
+        contact_std_human=c_held.std(0).tolist(),
+        contact_mean_gen=c_gen.mean(0).tolist(),
+        contact_std_gen=c_gen.std(0).tolist(),
         human_contact_minus_task_target_mean=offset.mean(0).tolist(),
-        inversion_seconds=inv_s, inversion_targets=int(len(inv_targets)),
+        inversion_seconds=inv_s,
+        inversion_targets=int(len(inv_targets)),
         inside_success_rate=float(np.mean(loss[:n_in] <= 0.02)),
         inside_accept_rate=float(np.mean(acc[:n_in])),
         outside_reject_rate=float(np.mean(~acc[n_in:])),
-        inside_median_loss=float(np.median(loss[:n_in])), mean_steps=float(np.mean(res.steps)),
+        inside_median_loss=float(np.median(loss[:n_in])),
+        mean_steps=float(np.mean(res.steps)),
         task_target_success_rate=float(np.mean(np.asarray(res_task.loss) <= 0.02)),
         task_target_median_loss=float(np.median(np.asarray(res_task.loss))),
-    )  # fmt: skip
+    )
 
     # Figure 9 style: human | generated | inversion (orange = target VE).
     pos = np.concatenate([data[..., :3].reshape(-1, 3), far], axis=0)

@@ -128,11 +128,16 @@ def align(learned, robot, key: jax.Array, n_demos: int, two_sided: bool = True) 
     idx, nn, dist, fit = jax.device_get(
         nearest_frames(
             lr.iaa_params, batch, lr.z_human, lr.mask_human, key, lr.iaa_config, n_demos, two_sided
-        )  # fmt: skip
+        )
     )
     b = int(np.argmin(dist))
-    return {"demo": int(idx[b]), "nn": np.asarray(nn[b]), "distance": float(dist[b]),
-            "demos": [int(h) for h in idx], "reward": float(fit)}  # fmt: skip
+    return {
+        "demo": int(idx[b]),
+        "nn": np.asarray(nn[b]),
+        "distance": float(dist[b]),
+        "demos": [int(h) for h in idx],
+        "reward": float(fit),
+    }
 
 
 @functools.cache
@@ -230,8 +235,16 @@ def replay_frames(
             periods.append(t)
 
     try:
-        res = rollout_c(task, true, jnp.asarray(traj, jnp.float32), substeps, mj=mj,
-                        ctrl_delay=delay, on_period=grab, q0=start_q)  # fmt: skip
+        res = rollout_c(
+            task,
+            true,
+            jnp.asarray(traj, jnp.float32),
+            substeps,
+            mj=mj,
+            ctrl_delay=delay,
+            on_period=grab,
+            q0=start_q,
+        )
     finally:
         renderer.close()
     return np.stack(images), np.asarray(periods), res
@@ -252,9 +265,16 @@ def encode(path: Path, frames: np.ndarray, fps: float) -> None:
 def _encode(tmp: Path, frames: np.ndarray, fps: float) -> None:
     import imageio.v2 as imageio
 
-    with imageio.get_writer(tmp, fps=fps, codec="libx264", pixelformat="yuv420p", quality=7,
-                            macro_block_size=16, ffmpeg_log_level="error",
-                            output_params=["-preset", "veryfast"]) as w:  # fmt: skip
+    with imageio.get_writer(
+        tmp,
+        fps=fps,
+        codec="libx264",
+        pixelformat="yuv420p",
+        quality=7,
+        macro_block_size=16,
+        ffmpeg_log_level="error",
+        output_params=["-preset", "veryfast"],
+    ) as w:
         for f in frames:
             w.append_data(f)
 
@@ -285,8 +305,9 @@ def video_name(trial: int, iteration: int) -> str:
     return f"trial{trial:03d}_iter{iteration}.mp4"
 
 
-def write_videos(cfg, workdir: Path, learned, humans: list, hardware: str = "sim", say=print,
-                 every: int = EVERY) -> float:  # fmt: skip
+def write_videos(
+    cfg, workdir: Path, learned, humans: list, hardware: str = "sim", say=print, every: int = EVERY
+) -> float:
     """Renders every logged policy execution of the run in `workdir` (see the module
     docstring); returns the seconds spent. `humans` are the run's human demonstrations (the
     priors `learned.z_human` embeds, unpadded)."""
@@ -327,16 +348,23 @@ def write_videos(cfg, workdir: Path, learned, humans: list, hardware: str = "sim
         true, mj, _ = robot.true_scene(layout)  # the scene every execution of the trial ran in
         spent["scene"] += time.time() - tic
         for it, rec in todo:
-            logged = priors_from_arrays({k: np.asarray(v, np.float32) for k, v in rec["priors"].items()},
-                                        f"execution {rec['id']}")  # fmt: skip
+            logged = priors_from_arrays(
+                {k: np.asarray(v, np.float32) for k, v in rec["priors"].items()},
+                f"execution {rec['id']}",
+            )
             traj = robot_command(cfg.task, np.asarray(rec["trajectory"], np.float32))
             delay = int(rec.get("info", {}).get("delay_steps", 0))
             tic = time.time()
             start_q = rec.get("start_q")
             images, periods, res = replay_frames(
-                cfg.task, (true, mj), substeps, traj, delay, every,
+                cfg.task,
+                (true, mj),
+                substeps,
+                traj,
+                delay,
+                every,
                 None if start_q is None else np.asarray(start_q, np.float32),
-            )  # fmt: skip
+            )
             spent["replay_render"] += time.time() - tic
             tic = time.time()
             al = align(
@@ -354,8 +382,10 @@ def write_videos(cfg, workdir: Path, learned, humans: list, hardware: str = "sim
             frames = []
             for img, t in zip(images, periods, strict=True):
                 h = int(al["nn"][t])
-                head = (f"{cfg.task}  trial {trial}  {label}  reward {rec['reward']:+.3f}  success {ok}"
-                        f"  t {(t + 1) * dt:.2f} s")  # fmt: skip
+                head = (
+                    f"{cfg.task}  trial {trial}  {label}  reward {rec['reward']:+.3f}  success {ok}"
+                    f"  t {(t + 1) * dt:.2f} s"
+                )
                 cap = f"human demo {al['demo']}, frame {h + 1}/{human.length} (nearest)"
                 frames.append(
                     compose(robot_frame(img, logged, t), human_panel(human, h, cap), head)
@@ -371,27 +401,52 @@ def write_videos(cfg, workdir: Path, learned, humans: list, hardware: str = "sim
             err = float(
                 np.max(np.abs(np.asarray(res.priors.wrist_pos) - np.asarray(logged.wrist_pos)))
             )
-            entries.append({
-                "file": name, "trial": trial, "iteration": it, "execution": rec["id"],
-                "reward": rec["reward"], "success": rec["success"], "reward_replayed": al["reward"],
-                "success_replayed": bool(res.success), "replay_max_tcp_err_m": err,
-                "human_demo": al["demo"], "reward_demos": al["demos"], "frames": int(frames.shape[0]),
-                "width": int(frames.shape[2]), "height": int(frames.shape[1]), "fps": fps, "poster": poster,
-            })  # fmt: skip
+            entries.append(
+                {
+                    "file": name,
+                    "trial": trial,
+                    "iteration": it,
+                    "execution": rec["id"],
+                    "reward": rec["reward"],
+                    "success": rec["success"],
+                    "reward_replayed": al["reward"],
+                    "success_replayed": bool(res.success),
+                    "replay_max_tcp_err_m": err,
+                    "human_demo": al["demo"],
+                    "reward_demos": al["demos"],
+                    "frames": int(frames.shape[0]),
+                    "width": int(frames.shape[2]),
+                    "height": int(frames.shape[1]),
+                    "fps": fps,
+                    "poster": poster,
+                }
+            )
             if err > 1e-3 or bool(res.success) != bool(rec["success"]):
-                say(f"[video] warning: {name}: the replay differs from the execution "
-                    f"(tcp {err * 1000:.1f} mm, success {bool(res.success)} vs {rec['success']})")  # fmt: skip
+                say(
+                    f"[video] warning: {name}: the replay differs from the execution "
+                    f"(tcp {err * 1000:.1f} mm, success {bool(res.success)} vs {rec['success']})"
+                )
             n_new += 1
             frames_new += int(frames.shape[0])
     entries.sort(key=lambda v: (v["trial"], v["iteration"]))
     seconds = time.time() - t0
     prev = index.get("render_s", 0.0) if done else 0.0
-    _write_json(index_path, {"videos": entries, "render_s": round(prev + seconds, 2), "every": every,
-                             "renderer": os.environ.get("MUJOCO_GL", ""),
-                             "last_call_s": {k: round(v, 2) for k, v in spent.items()}})  # fmt: skip
-    say(f"[video] {n_new} new videos ({frames_new} frames of {2 * FRAME_W}x{HEADER_H + FRAME_H}), "
+    _write_json(
+        index_path,
+        {
+            "videos": entries,
+            "render_s": round(prev + seconds, 2),
+            "every": every,
+            "renderer": os.environ.get("MUJOCO_GL", ""),
+            "last_call_s": {k: round(v, 2) for k, v in spent.items()},
+        },
+    )
+    say(
+        f"[video] {n_new} new videos ({frames_new} frames of {2 * FRAME_W}x{HEADER_H + FRAME_H}), "
         f"{len(entries)} in {out} ({seconds:.1f} s: "
-        + ", ".join(f"{k} {v:.1f}" for k, v in spent.items()) + ")")  # fmt: skip
+        + ", ".join(f"{k} {v:.1f}" for k, v in spent.items())
+        + ")"
+    )
     return seconds
 
 

@@ -19,9 +19,18 @@ from pathlib import Path
 
 from websockets.sync.client import connect
 
-FLAGS = ("--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-         "--disable-background-networking", "--disable-component-update", "--disable-sync",
-         "--mute-audio", "--hide-scrollbars")  # fmt: skip
+FLAGS = (
+    "--headless",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-quic",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--mute-audio",
+    "--hide-scrollbars",
+)
 
 # Resolves when every <video> has loaded its metadata or failed (10 s at most); returns what
 # each one reports.
@@ -88,8 +97,12 @@ def _errors(events: list[dict]) -> list[str]:
     for ev in events:
         m, p = ev.get("method"), ev.get("params", {})
         if m == "Runtime.exceptionThrown":
-            out.append("exception: " + p["exceptionDetails"].get("text", "") + " "
-                       + str(p["exceptionDetails"].get("exception", {}).get("description", "")))  # fmt: skip
+            out.append(
+                "exception: "
+                + p["exceptionDetails"].get("text", "")
+                + " "
+                + str(p["exceptionDetails"].get("exception", {}).get("description", ""))
+            )
         elif m == "Runtime.consoleAPICalled" and p.get("type") in ("error", "assert"):
             out.append(
                 "console: " + " ".join(str(a.get("value", a.get("description"))) for a in p["args"])
@@ -106,9 +119,18 @@ def check_page(
     [...]}` and writes a full-page PNG to `screenshot` if given."""
     profile = Path(tmp) / "chromium-profile"
     profile.mkdir(parents=True, exist_ok=True)
-    proc = subprocess.Popen([exe, *FLAGS, f"--user-data-dir={profile}", "--remote-debugging-port=0",
-                             f"--window-size={width},900", "about:blank"],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)  # fmt: skip
+    proc = subprocess.Popen(
+        [
+            exe,
+            *FLAGS,
+            f"--user-data-dir={profile}",
+            "--remote-debugging-port=0",
+            f"--window-size={width},900",
+            "about:blank",
+        ],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     try:
         port_file = profile / "DevToolsActivePort"
         end = time.time() + 60

@@ -34,13 +34,18 @@ def build(workdir: Path) -> dict:
     params = align_train.init_state(acfg, jax.random.key(0)).params
     mcfg = peers.get_method(acfg.method).model_config(acfg.model)
     batch = pad_batch(humans)
-    learned = Learned(iaa_params=params, iaa_config=mcfg, gan_params=None, directions=jnp.eye(6, 8),
-                      z_human=embed_batch(params, batch, mcfg), mask_human=batch.mask)  # fmt: skip
+    learned = Learned(
+        iaa_params=params,
+        iaa_config=mcfg,
+        gan_params=None,
+        directions=jnp.eye(6, 8),
+        z_human=embed_batch(params, batch, mcfg),
+        mask_human=batch.mask,
+    )
     workdir.mkdir(parents=True, exist_ok=True)
     log = ExecutionLog(workdir / "executions.jsonl")
     robot = pipeline.make_adapter(cfg)
-    runner = TrialRunner(TASK, learned, cfg.adapt, None, robot, None, log,
-                         lambda s: None)  # fmt: skip
+    runner = TrialRunner(TASK, learned, cfg.adapt, None, robot, None, log, lambda s: None)
     layout = video.trial_layout(TASK, cfg.seed, 0)
     traj = reference_trajectory(TASK, layout, cfg.gan.traj_steps)
     key = video.reward_key(cfg.seed, 0)
@@ -51,8 +56,21 @@ def build(workdir: Path) -> dict:
         )
         row["no_iteration" if it == 0 else f"iteration_{it}"] = bool(rec["success"])
         if it == 0:  # one executed TS-CEM candidate in iteration 1, for the elite statistics
-            runner.execute("t000/i1/e000", "candidate", traj, layout, key, {"trial": 0, "iteration": 1, "k": 2,
-                           "beta": 0.25, "sim_reward": -1.0, "sim_success": True})  # fmt: skip
+            runner.execute(
+                "t000/i1/e000",
+                "candidate",
+                traj,
+                layout,
+                key,
+                {
+                    "trial": 0,
+                    "iteration": 1,
+                    "k": 2,
+                    "beta": 0.25,
+                    "sim_reward": -1.0,
+                    "sim_success": True,
+                },
+            )
     row["executed_1"], row["executed_2"] = 1, 0
     render_s = video.write_videos(cfg, workdir, learned, humans, "sim", lambda s: None)
     names = ["no_iteration", "iteration_1", "iteration_2"]

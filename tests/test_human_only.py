@@ -36,8 +36,12 @@ def test_iaaformer_training_data_holds_no_robot_priors(tmp_path, monkeypatch):
         raise AssertionError("a robot rollout / execution ran before the IAAformer was trained")
 
     monkeypatch.setattr(align_train, "train", fake_train)
-    for mod, name in ((rollout, "rollout_c_batch"), (rollout, "make_batched_simulator"),
-                      (rollout, "rollout"), (sim_robot.SimRobot, "execute")):  # fmt: skip
+    for mod, name in (
+        (rollout, "rollout_c_batch"),
+        (rollout, "make_batched_simulator"),
+        (rollout, "rollout"),
+        (sim_robot.SimRobot, "execute"),
+    ):
         monkeypatch.setattr(mod, name, robot_side)
     with pytest.raises(_Stop):
         run.main(

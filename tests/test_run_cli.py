@@ -78,19 +78,28 @@ def test_controller_and_log_failures_exit_2_with_one_line_not_a_traceback(
 
     unreachable = ControllerUnavailable(
         "RealmanRM65: controller 10.0.0.9:8080 unreachable: rm_get_current_arm_state returned -2 "
-        "after 3 reconnects", "10.0.0.9:8080", -2,
-    )  # fmt: skip
+        "after 3 reconnects",
+        "10.0.0.9:8080",
+        -2,
+    )
     full = LogError(
         f"{tmp_path}/executions.jsonl: cannot append execution 't000/init': No space left on device"
     )
     monkeypatch.setattr(pipeline, "load_or_generate_priors", lambda cfg, data: ([], "no priors"))
     monkeypatch.setattr(pipeline, "summarize", lambda priors: "")
-    for n, (exc, line) in enumerate([
-        (unreachable, f"error: {unreachable}; the log is intact: run the same command again once the arm is back"),
-        (full, f"error: {full}"),
-        (OSError(28, "No space left on device", "results.json.tmp"),
-         "error: results.json.tmp: No space left on device; the last complete state is kept"),
-    ]):  # fmt: skip
+    for n, (exc, line) in enumerate(
+        [
+            (
+                unreachable,
+                f"error: {unreachable}; the log is intact: run the same command again once the arm is back",
+            ),
+            (full, f"error: {full}"),
+            (
+                OSError(28, "No space left on device", "results.json.tmp"),
+                "error: results.json.tmp: No space left on device; the last complete state is kept",
+            ),
+        ]
+    ):
 
         def fail(*a, exc=exc, **k):
             raise exc

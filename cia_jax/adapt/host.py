@@ -1,4 +1,6 @@
 """The host loop of Algorithm 1's adaptation phase, for one trial (one novel scene).
+About 400 lines because a trial's phases (inversion, the no-iteration execution, the TS-CEM
+iterations, their resume from the execution log) are one sequence over one log.
 
 1. Inversion: the scene's object position (the RGBD calibration's VE; in simulation the
    layout) becomes the contact target of the tool point (`synthetic.contact_tcp`), and GAN
@@ -106,9 +108,20 @@ class TrialRunner:
         simulated, checked and executed; None sends `G(v)` as it is (the paper's loop).
     """
 
-    def __init__(self, task, learned: Learned, cfg: AdaptConfig, simulate: Callable, adapter, contact_target: Callable,
-                 log: ExecutionLog, progress: Callable[[str], None] = print, fitness_fn: Callable | None = None,
-                 init_latent_fn: Callable | None = None, plan_dt: float | None = None):  # fmt: skip
+    def __init__(
+        self,
+        task,
+        learned: Learned,
+        cfg: AdaptConfig,
+        simulate: Callable,
+        adapter,
+        contact_target: Callable,
+        log: ExecutionLog,
+        progress: Callable[[str], None] = print,
+        fitness_fn: Callable | None = None,
+        init_latent_fn: Callable | None = None,
+        plan_dt: float | None = None,
+    ):
         self.task, self.learned, self.cfg = task, learned, cfg
         self.simulate, self.adapter, self.contact_target = simulate, adapter, contact_target
         self.log, self.progress = log, progress
@@ -158,8 +171,9 @@ class TrialRunner:
             self.task, self.plan_dt, self.simulate, self.score, gan, layout, latents, key
         )
 
-    def execute(self, rec_id: str, kind: str, traj: np.ndarray, layout, key, extra: dict,
-                start_q=None) -> dict:  # fmt: skip
+    def execute(
+        self, rec_id: str, kind: str, traj: np.ndarray, layout, key, extra: dict, start_q=None
+    ) -> dict:
         """Executes (or reads back) one trajectory, the arm starting at `start_q [6]` (the
         plan's carried start; None: the adapter's own start branch); returns its log record."""
         rec = self.log.get(rec_id)
@@ -190,9 +204,14 @@ class TrialRunner:
             return self.log.append(record)
         robot = pad_batch([ex.priors])
         reward = float(self.fitness(robot, key)[0])
-        record.update(rejected=None, reward=reward, success=bool(ex.success) if ex.success is not None else None,
-                      priors=_priors_to_record(ex.priors), seconds=time.time() - t0,
-                      info={k: v for k, v in ex.info.items() if isinstance(v, int | float | str | bool)})  # fmt: skip
+        record.update(
+            rejected=None,
+            reward=reward,
+            success=bool(ex.success) if ex.success is not None else None,
+            priors=_priors_to_record(ex.priors),
+            seconds=time.time() - t0,
+            info={k: v for k, v in ex.info.items() if isinstance(v, int | float | str | bool)},
+        )
         fault.point("execution")
         return self.log.append(record)
 
@@ -229,8 +248,15 @@ class TrialRunner:
         # execution and every simulated candidate of this trial, so rewards of different
         # iterations (and of G(v_init)) are comparable and "best so far" means something.
         k_rew = jax.random.fold_in(k_cem, 0)
-        rec = self.execute(f"t{trial:03d}/init", "policy", plan0, layout, k_rew,
-                           {"trial": trial, "iteration": 0, **self._generated(gen0)}, start0)  # fmt: skip
+        rec = self.execute(
+            f"t{trial:03d}/init",
+            "policy",
+            plan0,
+            layout,
+            k_rew,
+            {"trial": trial, "iteration": 0, **self._generated(gen0)},
+            start0,
+        )
         out["no_iteration"] = bool(rec["success"])
         state = self.strategy.init(lr.directions, v_init)
         if rec["reward"] is not None:  # G(v_init) (beta = 0) is the best so far until beaten
@@ -262,14 +288,33 @@ class TrialRunner:
             if not order:  # nothing safe to try: keep the distribution, policy = best so far
                 self.progress(f"  trial {trial} iter {it}: no candidate passed the safety checks")
             for j, c in enumerate(order):
-                r = self.execute(f"t{trial:03d}/i{it}/e{j:03d}", "candidate", np.asarray(trajs[c]), layout, k_rew,
-                                 {"trial": trial, "iteration": it, "k": int(kk[c]), "beta": float(beta[c]),
-                                  "sim_reward": float(sim_fit[c]), "sim_success": bool(sim_success[c]),
-                                  **self._generated(gens[c])}, _row(starts, c))  # fmt: skip
+                r = self.execute(
+                    f"t{trial:03d}/i{it}/e{j:03d}",
+                    "candidate",
+                    np.asarray(trajs[c]),
+                    layout,
+                    k_rew,
+                    {
+                        "trial": trial,
+                        "iteration": it,
+                        "k": int(kk[c]),
+                        "beta": float(beta[c]),
+                        "sim_reward": float(sim_fit[c]),
+                        "sim_success": bool(sim_success[c]),
+                        **self._generated(gens[c]),
+                    },
+                    _row(starts, c),
+                )
                 fits.append(-np.inf if r["reward"] is None else r["reward"])
                 if fits[-1] > best_ex["reward"]:
-                    best_ex = {"reward": fits[-1], "traj": np.asarray(trajs[c]), "gen": np.asarray(gens[c]),
-                               "start": _row(starts, c), "k": int(kk[c]), "beta": float(beta[c])}  # fmt: skip
+                    best_ex = {
+                        "reward": fits[-1],
+                        "traj": np.asarray(trajs[c]),
+                        "gen": np.asarray(gens[c]),
+                        "start": _row(starts, c),
+                        "k": int(kk[c]),
+                        "beta": float(beta[c]),
+                    }
             if order:  # padded to `executions` (-inf ranks last): one compiled `tell`
                 pad = cfg.executions - len(order)
                 kk_e = jnp.asarray([int(kk[c]) for c in order] + [0] * pad, jnp.int32)
@@ -286,9 +331,21 @@ class TrialRunner:
                 best_ex["gen"],
                 best_ex["traj"],
             )
-            rec = self.execute(f"t{trial:03d}/i{it}/policy", "policy", trajp, layout, k_rew,
-                               {"trial": trial, "iteration": it, "k": k_pol, "beta": b_pol,
-                                **self._generated(genp)}, best_ex["start"])  # fmt: skip
+            rec = self.execute(
+                f"t{trial:03d}/i{it}/policy",
+                "policy",
+                trajp,
+                layout,
+                k_rew,
+                {
+                    "trial": trial,
+                    "iteration": it,
+                    "k": k_pol,
+                    "beta": b_pol,
+                    **self._generated(genp),
+                },
+                best_ex["start"],
+            )
             out[f"iteration_{it}"] = bool(rec["success"])
             out[f"executed_{it}"] = len(order)
             best = max(fits) if fits else float("nan")

@@ -142,9 +142,14 @@ def hic_from_sims(ps: PairSims, temperature, mask_i, mask_j, mask_a, mask_o) -> 
     not_self = ~jnp.eye(m, dtype=bool) & mask_i[None, :]
     not_pos = (jnp.arange(n)[None, :] != n_star[:, None]) & mask_j[None, :]
     keep = jnp.concatenate(
-        [not_self, not_pos, jnp.broadcast_to(mask_a[None, :], (m, ma)),
-         jnp.broadcast_to(mask_o[None, :], (m, mo))], axis=-1,
-    )  # fmt: skip
+        [
+            not_self,
+            not_pos,
+            jnp.broadcast_to(mask_a[None, :], (m, ma)),
+            jnp.broadcast_to(mask_o[None, :], (m, mo)),
+        ],
+        axis=-1,
+    )
     s_all = ps.s_all[:, : m + n + ma + mo]
     neg = jnp.where(keep, s_all / temperature, _NEG)
     loss = jax.nn.logsumexp(neg, axis=-1) - pos
@@ -231,12 +236,18 @@ def monotonic_loss(
 # entry is unmeasured, gets "autodiff", the reference path.
 AUTO_IMPL = {
     # backend: (impl, the measurement behind the choice)
-    "cpu": ("fused", "AMD EPYC, AVX2, two quiet cores, 2026-12-17 05:31 UTC, B = 64, "
-            "M = N = 64, fwd+bwd: fused 31.1 ms, autodiff 36.0 ms (1.16x; M = 32: 1.15x, "
-            "M = 128: 0.94x, B = 1: 1.16x); one core under load: 78.4 vs 85.1 ms (1.08x)"),
-    "gpu": ("autodiff", "unmeasured for the current fused kernel: the last GPU measurement "
-            "(H100, 2026-12-13, autodiff of the previous kernel) predates it"),
-}  # fmt: skip
+    "cpu": (
+        "fused",
+        "AMD EPYC, AVX2, two quiet cores, 2026-12-17 05:31 UTC, B = 64, "
+        "M = N = 64, fwd+bwd: fused 31.1 ms, autodiff 36.0 ms (1.16x; M = 32: 1.15x, "
+        "M = 128: 0.94x, B = 1: 1.16x); one core under load: 78.4 vs 85.1 ms (1.08x)",
+    ),
+    "gpu": (
+        "autodiff",
+        "unmeasured for the current fused kernel: the last GPU measurement "
+        "(H100, 2026-12-13, autodiff of the previous kernel) predates it",
+    ),
+}
 
 
 def auto_impl(backend: str | None = None) -> str:
@@ -352,10 +363,13 @@ def _fused_fwd(z_i, z_j, z_a, z_o, mask_i, mask_j, t):
     n_star = jnp.argmax(l_ij, axis=-1)
     pos = jnp.take_along_axis(l_ij, n_star[:, None], axis=-1)[:, 0]
     keep = jnp.concatenate(
-        [~jnp.eye(m, dtype=bool) & mask_i[None, :],
-         (jnp.arange(n)[None, :] != n_star[:, None]) & mask_j[None, :],
-         jnp.broadcast_to(jnp.concatenate([mask_i, mask_i])[None, :], (m, 2 * m))], axis=-1,
-    )  # fmt: skip
+        [
+            ~jnp.eye(m, dtype=bool) & mask_i[None, :],
+            (jnp.arange(n)[None, :] != n_star[:, None]) & mask_j[None, :],
+            jnp.broadcast_to(jnp.concatenate([mask_i, mask_i])[None, :], (m, 2 * m)),
+        ],
+        axis=-1,
+    )
     q = jnp.where(keep, s / t, _NEG)
     lse_q = jax.nn.logsumexp(q, axis=-1)
     p_q = jnp.exp(q - lse_q[:, None])  # HIC's softmax over the negatives (0 elsewhere)
@@ -366,8 +380,30 @@ def _fused_fwd(z_i, z_j, z_a, z_o, mask_i, mask_j, t):
     last = jnp.max(jnp.where(mask_i, jnp.arange(m), 0))
     den = jnp.maximum(jnp.sum(fi) - 1.0, 1.0)
     x = (mi[first] - mi[last]) / den
-    res = (zall, r, s, alpha, a, u, ru, w, rr, p_t, p_q, n_star, k, first, last, den, x, c,
-           fi, mask_i, mask_j, t)  # fmt: skip
+    res = (
+        zall,
+        r,
+        s,
+        alpha,
+        a,
+        u,
+        ru,
+        w,
+        rr,
+        p_t,
+        p_q,
+        n_star,
+        k,
+        first,
+        last,
+        den,
+        x,
+        c,
+        fi,
+        mask_i,
+        mask_j,
+        t,
+    )
     return (tcc, hic, jax.nn.relu(x)), res
 
 
@@ -378,8 +414,30 @@ def _fused_parts(z_i, z_j, z_a, z_o, mask_i, mask_j, t):
 
 
 def _fused_bwd(res, g):
-    (zall, r, s, alpha, a, u, ru, w, rr, p_t, p_q, n_star, k, first, last, den, x, c, fi,
-     mask_i, mask_j, t) = res  # fmt: skip
+    (
+        zall,
+        r,
+        s,
+        alpha,
+        a,
+        u,
+        ru,
+        w,
+        rr,
+        p_t,
+        p_q,
+        n_star,
+        k,
+        first,
+        last,
+        den,
+        x,
+        c,
+        fi,
+        mask_i,
+        mask_j,
+        t,
+    ) = res
     g_tcc, g_hic, g_mon = g
     m, n = p_t.shape[0], alpha.shape[1]
     z_i, z_j = zall[:m], zall[m : m + n]
@@ -414,9 +472,12 @@ def _fused_bwd(res, g):
     d_q = dl[:, None] * p_q
     # Every logit is (product) / t.
     d_t = -((jnp.sum(d_q * s) + jnp.sum(d_lij * s_ij)) / t + jnp.sum(g_r * rr)) / t
-    d_s = jnp.concatenate(
-        [d_q[:, :m], d_q[:, m : m + n] + d_lij + t * d_sij_cycle, d_q[:, m + n :]], axis=1
-    ) / t  # fmt: skip
+    d_s = (
+        jnp.concatenate(
+            [d_q[:, :m], d_q[:, m : m + n] + d_lij + t * d_sij_cycle, d_q[:, m + n :]], axis=1
+        )
+        / t
+    )
     # s = (z_i @ zall^T) * r_i r^T, r = rsqrt(|z|^2 + eps), z_i = zall[:m]: the raw product's
     # cotangent is d_s scaled; through r, d z[k] gets -r[k]^2 (sum of d_s * s over the products
     # z[k] takes part in) z[k]: as a key (column sums) and, for frames of i, as a query (rows).

@@ -108,8 +108,9 @@ def _nll(z: jax.Array, target: jax.Array, w: jax.Array) -> jax.Array:
 
 
 @functools.partial(jax.jit, static_argnames=("config",))
-def fit(config: ClassifierConfig, x: jax.Array, y: jax.Array, key: jax.Array, x_val=None,
-        y_val=None) -> ClassifierParams | tuple:  # fmt: skip
+def fit(
+    config: ClassifierConfig, x: jax.Array, y: jax.Array, key: jax.Array, x_val=None, y_val=None
+) -> ClassifierParams | tuple:
     """Fits the classifier to features `x [N, F]` and labels `y [N]` (1 = human, 0 = robot).
 
     Loss: class-balanced logistic loss on label-smoothed targets plus `l2` times the squared
@@ -201,8 +202,14 @@ def train_on_videos(
     y = np.concatenate([np.ones(xh.shape[0]), np.zeros(xr.shape[0])]).astype(np.float32)
     k_split, k_fit = jax.random.split(key)
     held = holdout_split(xh.shape[0], xr.shape[0], config.holdout, k_split)
-    params, rep = fit(config, jnp.asarray(x[~held]), jnp.asarray(y[~held]), k_fit,
-                      jnp.asarray(x[held]), jnp.asarray(y[held]))  # fmt: skip
+    params, rep = fit(
+        config,
+        jnp.asarray(x[~held]),
+        jnp.asarray(y[~held]),
+        k_fit,
+        jnp.asarray(x[held]),
+        jnp.asarray(y[held]),
+    )
     report = {k: float(v) for k, v in rep.items()}
     report.update(n_train=int((~held).sum()), n_holdout=int(held.sum()))
     return params, report
@@ -219,6 +226,16 @@ def log_odds(params: ClassifierParams, robot: Priors) -> jax.Array:
 
 
 __all__ = [
-    "CHANNELS", "ClassifierConfig", "ClassifierParams", "video_features", "batch_features",
-    "fit", "predict_proba", "logits", "holdout_split", "train_on_videos", "p_human", "log_odds",
-]  # fmt: skip
+    "CHANNELS",
+    "ClassifierConfig",
+    "ClassifierParams",
+    "video_features",
+    "batch_features",
+    "fit",
+    "predict_proba",
+    "logits",
+    "holdout_split",
+    "train_on_videos",
+    "p_human",
+    "log_odds",
+]

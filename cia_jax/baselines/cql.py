@@ -244,7 +244,20 @@ def make_dataset(obs, act, rew, next_obs, done, scaling: Scaling) -> dict:
 
 
 __all__ = [
-    "CQLConfig", "CQLState", "Scaling", "fit_scaling", "init", "update", "train", "q_values",
-    "actor", "td_target", "critic_loss", "actor_loss", "proposal_samples", "sampled_logsumexp",
-    "physical_policy", "make_dataset",
-]  # fmt: skip
+    "CQLConfig",
+    "CQLState",
+    "Scaling",
+    "fit_scaling",
+    "init",
+    "update",
+    "train",
+    "q_values",
+    "actor",
+    "td_target",
+    "critic_loss",
+    "actor_loss",
+    "proposal_samples",
+    "sampled_logsumexp",
+    "physical_policy",
+    "make_dataset",
+]

@@ -80,9 +80,17 @@ def candidate_latents(gan, directions, target, key, n: int, cfg: DatasetConfig) 
     return jnp.concatenate([edits, rand])
 
 
-def collect(task: str, gan, directions, cfg: DatasetConfig, substeps: int, contact_target: Callable,
-            key: jax.Array, progress: Callable[[str], None] = print,
-            plan_dt: float | None = None) -> Rollouts:  # fmt: skip
+def collect(
+    task: str,
+    gan,
+    directions,
+    cfg: DatasetConfig,
+    substeps: int,
+    contact_target: Callable,
+    key: jax.Array,
+    progress: Callable[[str], None] = print,
+    plan_dt: float | None = None,
+) -> Rollouts:
     """Collects `cfg.layouts * cfg.per_layout` rollouts (see module; `plan_dt`: seconds per
     trajectory row, None executes the TrajGAN samples as they are)."""
     from cia_jax.sim import scenes
@@ -111,8 +119,10 @@ def collect(task: str, gan, directions, cfg: DatasetConfig, substeps: int, conta
             scene.append(i)
         done = i + 1
         eta = (time.time() - t0) / done * (cfg.layouts - done)
-        progress(f"  [offline data] scene {done}/{cfg.layouts}: {len(trajs)} rollouts, "
-                 f"success {np.mean(success):.2f} (ETA {eta:.0f} s)")  # fmt: skip
+        progress(
+            f"  [offline data] scene {done}/{cfg.layouts}: {len(trajs)} rollouts, "
+            f"success {np.mean(success):.2f} (ETA {eta:.0f} s)"
+        )
     stacked = jax.tree.map(lambda *x: jnp.stack(x), *priors)
     return Rollouts(
         np.stack(trajs), np.stack(contacts), stacked, np.array(success), np.array(scene)
@@ -174,5 +184,13 @@ rollout.__doc__ = (
 )
 
 
-__all__ = ["DatasetConfig", "Rollouts", "candidate_latents", "collect", "transitions",
-           "CQLPolicy", "train_policy", "rollout"]  # fmt: skip
+__all__ = [
+    "DatasetConfig",
+    "Rollouts",
+    "candidate_latents",
+    "collect",
+    "transitions",
+    "CQLPolicy",
+    "train_policy",
+    "rollout",
+]

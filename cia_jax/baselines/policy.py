@@ -152,6 +152,17 @@ def rollout(
     return jnp.concatenate([start[None], rows], axis=0)
 
 
-__all__ = ["MLP", "OBS_DIMS", "ACT_DIM", "ROT_METRES_PER_RAD", "observation", "rotation_increment",
-           "nearest_equivalent", "transitions", "apply_action", "start_distances", "medoid_start",
-           "rollout"]  # fmt: skip
+__all__ = [
+    "MLP",
+    "OBS_DIMS",
+    "ACT_DIM",
+    "ROT_METRES_PER_RAD",
+    "observation",
+    "rotation_increment",
+    "nearest_equivalent",
+    "transitions",
+    "apply_action",
+    "start_distances",
+    "medoid_start",
+    "rollout",
+]

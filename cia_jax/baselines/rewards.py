@@ -65,8 +65,9 @@ def frame_distances(z_r: jax.Array, mask_r: jax.Array, z_h: jax.Array, mask_h: j
 
 
 @functools.partial(jax.jit, static_argnames=("config", "n_demos"))
-def alignment_frame_rewards(params, robot: Priors, z_human, mask_human, key, config: IAAConfig,
-                            n_demos: int = 4) -> jax.Array:  # fmt: skip
+def alignment_frame_rewards(
+    params, robot: Priors, z_human, mask_human, key, config: IAAConfig, n_demos: int = 4
+) -> jax.Array:
     """`[B, T]` negated per-frame alignment distances, averaged over `n_demos` random demos."""
     idx = jax.random.choice(key, z_human.shape[0], (n_demos,), replace=n_demos > z_human.shape[0])
     z_r = embed_batch(params, robot, config)

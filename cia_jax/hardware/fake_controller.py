@@ -210,21 +210,44 @@ class FakeController:
         ok = not fail
         if name == "get_arm_software_info":
             build = {"build_time": "2024/01/01 00:00:00", "version": "V1.4.6"}
-            return [{"Product_version": "RM65-B", "algorithm_info": {"version": "1.2.3"},
-                     "command": "arm_software_info", "ctrl_info": build,
-                     "dynamic_info": {"model_version": "1"}, "plan_info": build}]  # fmt: skip
+            return [
+                {
+                    "Product_version": "RM65-B",
+                    "algorithm_info": {"version": "1.2.3"},
+                    "command": "arm_software_info",
+                    "ctrl_info": build,
+                    "dynamic_info": {"model_version": "1"},
+                    "plan_info": build,
+                }
+            ]
         if name == "get_arm_current_trajectory":
             return [{"state": "arm_current_trajectory", "type": "none", "data": self.joints_mdeg}]
         if name == "get_realtime_push":
             custom = {"expand_state": False, "joint_speed": False, "lift_state": False}
-            return [{"command": "get_realtime_push", "custom": custom, "cycle": 1,
-                     "enable": False, "ip": "127.0.0.1", "port": 8089}]  # fmt: skip
+            return [
+                {
+                    "command": "get_realtime_push",
+                    "custom": custom,
+                    "cycle": 1,
+                    "enable": False,
+                    "ip": "127.0.0.1",
+                    "port": 8089,
+                }
+            ]
         if name == "get_current_work_frame":
-            return [{"state": "current_work_frame", "frame_name": "World",
-                     "pose": self.work_frame_pose}]  # fmt: skip
+            return [
+                {"state": "current_work_frame", "frame_name": "World", "pose": self.work_frame_pose}
+            ]
         if name == "get_current_tool_frame":
-            return [{"state": "current_tool_frame", "tool_name": "Arm_Tip", "payload": 0,
-                     "pose": self.tool_frame_pose, "position": [0, 0, 0]}]  # fmt: skip
+            return [
+                {
+                    "state": "current_tool_frame",
+                    "tool_name": "Arm_Tip",
+                    "payload": 0,
+                    "pose": self.tool_frame_pose,
+                    "position": [0, 0, 0],
+                }
+            ]
         if name == "get_install_pose":
             return [{"state": "install_pose", "pose": [0, 0, 0]}]
         limits = [round(v * 1e3) for v in np.rad2deg(rm65.JOINT_LIMIT)]
@@ -238,22 +261,34 @@ class FakeController:
             rpm = [round(v * 1e3) for v in np.rad2deg(rm65.JOINT_SPEED_MAX) / 6.0]
             return [{"state": "joint_max_speed", "joint_speed": rpm}]
         if name == "get_DH_data":
-            return [{"command": "get_DH_data",
-                     **{f"joint_{i + 1}": row for i, row in enumerate(_DH_ROWS)}}]  # fmt: skip
+            return [
+                {
+                    "command": "get_DH_data",
+                    **{f"joint_{i + 1}": row for i, row in enumerate(_DH_ROWS)},
+                }
+            ]
         if name == "set_arm_run_mode":
             if ok:
                 self.run_mode = int(cmd.get("mode", -1))
             return [{"command": "set_arm_run_mode", "mode": ok}]
         if name == "get_current_arm_state":
             err = [0] if ok else [4097]
-            return [{"state": "current_arm_state", "arm_state": {
-                "joint": self.joints_mdeg, "pose": self.pose_wire, "err": err}}]  # fmt: skip
+            return [
+                {
+                    "state": "current_arm_state",
+                    "arm_state": {"joint": self.joints_mdeg, "pose": self.pose_wire, "err": err},
+                }
+            ]
         if name == "movej":
             if ok:
                 self.joints_mdeg = [int(v) for v in cmd["joint"]]
                 self.pose_wire = _flange_pose_wire(self.joints_mdeg)
-            arrive = {"state": "current_trajectory_state", "trajectory_state": ok, "device": 0,
-                      "trajectory_connect": 0}  # fmt: skip
+            arrive = {
+                "state": "current_trajectory_state",
+                "trajectory_state": ok,
+                "device": 0,
+                "trajectory_connect": 0,
+            }
             return [{"command": "movej", "receive_state": ok}] + ([arrive] if ok else [])
         if name == "movep_canfd":
             if ok and "pose" in cmd:

@@ -245,8 +245,10 @@ class RealmanRM65(AdapterBase):
             arm.rm_delete_robot_arm()
             raise ControllerUnavailable(
                 f"RealmanRM65: cannot connect to {self.address} (rm_create_robot_arm returned "
-                f"handle -1)", self.address, -1
-            )  # fmt: skip
+                f"handle -1)",
+                self.address,
+                -1,
+            )
         self._arm = arm
         try:
             self._link_check(
@@ -279,8 +281,13 @@ class RealmanRM65(AdapterBase):
     def _reconnect(self, code: int) -> tuple[int, dict]:
         """Fresh connections until a state read answers; `ControllerUnavailable` otherwise."""
         for attempt in range(1, self.reconnect_attempts + 1):
-            log.warning("RealmanRM65: %s: state read returned %s; reconnecting (%d of %d)",
-                        self.address, code, attempt, self.reconnect_attempts)  # fmt: skip
+            log.warning(
+                "RealmanRM65: %s: state read returned %s; reconnecting (%d of %d)",
+                self.address,
+                code,
+                attempt,
+                self.reconnect_attempts,
+            )
             self.close()
             try:
                 self.connect()
@@ -296,8 +303,9 @@ class RealmanRM65(AdapterBase):
         raise ControllerUnavailable(
             f"RealmanRM65: controller {self.address} unreachable: rm_get_current_arm_state "
             f"returned {code} after {self.reconnect_attempts} reconnects",
-            self.address, code,
-        )  # fmt: skip
+            self.address,
+            code,
+        )
 
     def current_joints(self) -> np.ndarray:
         """`[6]` current joints, radians, of an arm ready to move. A failed read reconnects
@@ -314,8 +322,10 @@ class RealmanRM65(AdapterBase):
         if any(errs):
             raise ControllerUnavailable(
                 f"RealmanRM65: controller {self.address} reports arm error codes {errs} before "
-                f"any motion; clear them (rm_clear_system_err) and run again", self.address, 0,
-            )  # fmt: skip
+                f"any motion; clear them (rm_clear_system_err) and run again",
+                self.address,
+                0,
+            )
         return np.deg2rad(np.asarray(state["joint"][:6], float))
 
     def stop(self) -> None:
@@ -396,8 +406,9 @@ class RealmanRM65(AdapterBase):
         nothing here is random."""
         if self._arm is None:
             raise ControllerUnavailable(
-                f"RealmanRM65: not connected to {self.address} (call connect() or use `with`)", self.address
-            )  # fmt: skip
+                f"RealmanRM65: not connected to {self.address} (call connect() or use `with`)",
+                self.address,
+            )
         t_validate = time.perf_counter()
         traj = self._prepare(traj)
         report = self._validate_prepared(traj, confidence, start_q)
@@ -446,10 +457,16 @@ class RealmanRM65(AdapterBase):
                 f"RealmanRM65: {type(e).__name__}: {e} at frame {frame}; arm stopped"
             ) from e
         priors, box_source, cam_source = self._record(poses, grip.astype(float), layout)
-        info = {"t_start": t_wall, "t_end": time.time(), "frames": steps,
-                "period_s": self.period_s, "max_lag_s": float(lags.max()),
-                "dry_run": self.dry_run, "validate_s": t_validate,
-                "safety": report.info}  # fmt: skip
+        info = {
+            "t_start": t_wall,
+            "t_end": time.time(),
+            "frames": steps,
+            "period_s": self.period_s,
+            "max_lag_s": float(lags.max()),
+            "dry_run": self.dry_run,
+            "validate_s": t_validate,
+            "safety": report.info,
+        }
         info["duration_s"] = info["t_end"] - info["t_start"]
         info["object_box"], info["camera"] = box_source, cam_source
         if execution_id is not None:
@@ -486,8 +503,11 @@ class RealmanRM65(AdapterBase):
         else:
             box, source = np.zeros((steps, 4)), "none"
         priors = Priors(
-            wrist_pos=jnp.asarray(pos), wrist_rot=jnp.asarray(rot),
-            keypoints_2d=jnp.asarray(kp, jnp.float32), contact=jnp.asarray(contact, jnp.float32),
-            object_box=jnp.asarray(box, jnp.float32), mask=jnp.ones((steps,), bool),
-        )  # fmt: skip
+            wrist_pos=jnp.asarray(pos),
+            wrist_rot=jnp.asarray(rot),
+            keypoints_2d=jnp.asarray(kp, jnp.float32),
+            contact=jnp.asarray(contact, jnp.float32),
+            object_box=jnp.asarray(box, jnp.float32),
+            mask=jnp.ones((steps,), bool),
+        )
         return priors, source, cam_source

@@ -223,13 +223,15 @@ def check_trajectory(
     cfg = config or SafetyConfig()
     traj = np.asarray(traj, np.float64)
     if traj.ndim != 2 or traj.shape[1] != 7 or traj.shape[0] < 2:
-        return SafetyReport(False, [f"shape {list(traj.shape)}, expected [steps >= 2, 7]"],
-                            np.zeros((0, 6)))  # fmt: skip
+        return SafetyReport(
+            False, [f"shape {list(traj.shape)}, expected [steps >= 2, 7]"], np.zeros((0, 6))
+        )
     steps = traj.shape[0]
     if not np.all(np.isfinite(traj)):
         bad = int(np.argmax(~np.isfinite(traj).all(axis=1)))
-        return SafetyReport(False, [f"non-finite value (NaN or inf) at frame {bad}"],
-                            np.zeros((steps, 6)))  # fmt: skip
+        return SafetyReport(
+            False, [f"non-finite value (NaN or inf) at frame {bad}"], np.zeros((steps, 6))
+        )
     reasons: list[str] = []
     pos, rotvec, grip = traj[:, :3], traj[:, 3:6], traj[:, 6]
     low, high = np.asarray(cfg.workspace_low), np.asarray(cfg.workspace_high)
@@ -248,10 +250,14 @@ def check_trajectory(
 
     limit = np.asarray(cfg.joint_limit)
     q, pe, re = trajectory_ik(
-        jnp.asarray(pos, jnp.float32), jnp.asarray(rotvec, jnp.float32),
-        jnp.asarray(cfg.start_q, jnp.float32), jnp.asarray(limit, jnp.float32),
-        cfg.ik_iters_first, cfg.ik_iters, jnp.float32(cfg.damping),
-    )  # fmt: skip
+        jnp.asarray(pos, jnp.float32),
+        jnp.asarray(rotvec, jnp.float32),
+        jnp.asarray(cfg.start_q, jnp.float32),
+        jnp.asarray(limit, jnp.float32),
+        cfg.ik_iters_first,
+        cfg.ik_iters,
+        jnp.float32(cfg.damping),
+    )
     q, pe, re = np.asarray(q, np.float64), np.asarray(pe), np.asarray(re)
     infeasible = (pe > cfg.pos_tol) | (re > cfg.rot_tol)
     if infeasible.any():

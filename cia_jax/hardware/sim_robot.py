@@ -178,19 +178,32 @@ class SimRobot(AdapterBase):
         if self.perturb:
             k = jax.random.fold_in(_scene_key(layout, self.seed, DELAY), _id_int(execution_id))
             delay = int(jax.random.randint(k, (), 0, self.max_delay_steps + 1))
-        res = rollout_c(self.task, true, jnp.asarray(traj, jnp.float32), self.substeps, mj=mj,
-                        ctrl_delay=delay, q0=q0, cam=camera.recording_camera(layout))  # fmt: skip
+        res = rollout_c(
+            self.task,
+            true,
+            jnp.asarray(traj, jnp.float32),
+            self.substeps,
+            mj=mj,
+            ctrl_delay=delay,
+            q0=q0,
+            cam=camera.recording_camera(layout),
+        )
 
         def cam(x):
             return jnp.clip((x - 0.5) * scale + 0.5 + jnp.asarray(shift, x.dtype), 0.0, 1.0)
 
         box = cam(res.priors.object_box.reshape(-1, 2, 2)).reshape(-1, 4)
         priors: Priors = res.priors.replace(
-            keypoints_2d=cam(res.priors.keypoints_2d), object_box=box,
+            keypoints_2d=cam(res.priors.keypoints_2d),
+            object_box=box,
             wrist_rot=unwrap_axis_angle(res.priors.wrist_rot),
-        )  # fmt: skip
-        info = {"delay_steps": delay, "seconds": time.time() - t0, "final_progress": float(res.progress[-1]),
-                "max_track_err_rad": float(jnp.max(res.track_err))}  # fmt: skip
+        )
+        info = {
+            "delay_steps": delay,
+            "seconds": time.time() - t0,
+            "final_progress": float(res.progress[-1]),
+            "max_track_err_rad": float(jnp.max(res.track_err)),
+        }
         return Execution(priors=priors, success=bool(res.success), info=info)
 
     def stop(self) -> None:  # nothing moves between calls

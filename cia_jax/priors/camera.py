@@ -98,6 +98,8 @@ def from_calibration(eye, world_to_cam, fx, fy, cx, cy, width, height) -> Pinhol
         raise ValueError("camera calibration: world_to_cam is not a rotation matrix")
     f32 = lambda x: jnp.asarray(np.asarray(x, np.float32))
     return PinholeCamera(
-        eye=f32(np.asarray(eye, float).reshape(3)), world_to_cam=f32(rot),
-        focal=f32([fx / width, fy / height]), center=f32([cx / width, cy / height]),
-    )  # fmt: skip
+        eye=f32(np.asarray(eye, float).reshape(3)),
+        world_to_cam=f32(rot),
+        focal=f32([fx / width, fy / height]),
+        center=f32([cx / width, cy / height]),
+    )

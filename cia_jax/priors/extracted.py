@@ -117,8 +117,12 @@ def load_extracted(
     validate_arrays(
         {**out, **{k: arrays[k] for k in ("object_feat", "phase") if k in arrays}}, where
     )
-    out = {k: np.asarray(v) for k, v in smooth_priors_arrays({k: jnp.asarray(v, jnp.float32) for k, v in out.items()},
-                                                             window_length, polyorder).items()}  # fmt: skip
+    out = {
+        k: np.asarray(v)
+        for k, v in smooth_priors_arrays(
+            {k: jnp.asarray(v, jnp.float32) for k, v in out.items()}, window_length, polyorder
+        ).items()
+    }
     out["body_pose"], out["global_orient"] = bp, go
     for key in ("object_feat", "phase"):
         if key in arrays:

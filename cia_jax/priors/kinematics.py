@@ -17,11 +17,29 @@ import numpy as np
 from cia_jax.kinematics.rotations import axis_angle_to_matrix, matrix_to_axis_angle
 
 JOINT_NAMES = (
-    "pelvis", "left_hip", "right_hip", "spine1", "left_knee", "right_knee", "spine2",
-    "left_ankle", "right_ankle", "spine3", "left_foot", "right_foot", "neck", "left_collar",
-    "right_collar", "head", "left_shoulder", "right_shoulder", "left_elbow", "right_elbow",
-    "left_wrist", "right_wrist",
-)  # fmt: skip
+    "pelvis",
+    "left_hip",
+    "right_hip",
+    "spine1",
+    "left_knee",
+    "right_knee",
+    "spine2",
+    "left_ankle",
+    "right_ankle",
+    "spine3",
+    "left_foot",
+    "right_foot",
+    "neck",
+    "left_collar",
+    "right_collar",
+    "head",
+    "left_shoulder",
+    "right_shoulder",
+    "left_elbow",
+    "right_elbow",
+    "left_wrist",
+    "right_wrist",
+)
 PARENTS = (-1, 0, 0, 0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 9, 9, 12, 13, 14, 16, 17, 18, 19)
 PELVIS, R_SHOULDER, R_ELBOW, R_WRIST = 0, 17, 19, 21
 ARM_JOINTS = (13, 14, 16, 17, 18, 19, 20, 21)  # collars, shoulders, elbows, wrists
@@ -39,30 +57,32 @@ WRIST_TO_TOOL = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, -1.0], [-1.0, 0.0, 0.0]])
 # Vertical landmarks (Winter): hip joint 0.53 H, shoulder 0.818 H, chin/neck 0.87 H; segment
 # lengths: upper arm 0.186 H, forearm 0.146 H, thigh 0.245 H, shank 0.246 H, foot height
 # 0.039 H; shoulder (biacromial) width 0.259 H, hip-joint spacing ~0.10 H.
-_OFFSETS_H = np.array([
-    [0.0, 0.0, 0.0],  # pelvis (root)
-    [0.050, -0.030, 0.0],  # left_hip
-    [-0.050, -0.030, 0.0],  # right_hip
-    [0.0, 0.060, -0.005],  # spine1
-    [0.0, -0.245, 0.0],  # left_knee
-    [0.0, -0.245, 0.0],  # right_knee
-    [0.0, 0.080, 0.005],  # spine2
-    [0.0, -0.246, 0.0],  # left_ankle
-    [0.0, -0.246, 0.0],  # right_ankle
-    [0.0, 0.035, 0.0],  # spine3
-    [0.0, -0.039, 0.070],  # left_foot
-    [0.0, -0.039, 0.070],  # right_foot
-    [0.0, 0.145, 0.0],  # neck
-    [0.045, 0.070, 0.0],  # left_collar
-    [-0.045, 0.070, 0.0],  # right_collar
-    [0.0, 0.050, 0.010],  # head
-    [0.085, 0.018, 0.0],  # left_shoulder
-    [-0.085, 0.018, 0.0],  # right_shoulder
-    [0.186, 0.0, 0.0],  # left_elbow
-    [-0.186, 0.0, 0.0],  # right_elbow
-    [0.146, 0.0, 0.0],  # left_wrist
-    [-0.146, 0.0, 0.0],  # right_wrist
-])  # fmt: skip
+_OFFSETS_H = np.array(
+    [
+        [0.0, 0.0, 0.0],  # pelvis (root)
+        [0.050, -0.030, 0.0],  # left_hip
+        [-0.050, -0.030, 0.0],  # right_hip
+        [0.0, 0.060, -0.005],  # spine1
+        [0.0, -0.245, 0.0],  # left_knee
+        [0.0, -0.245, 0.0],  # right_knee
+        [0.0, 0.080, 0.005],  # spine2
+        [0.0, -0.246, 0.0],  # left_ankle
+        [0.0, -0.246, 0.0],  # right_ankle
+        [0.0, 0.035, 0.0],  # spine3
+        [0.0, -0.039, 0.070],  # left_foot
+        [0.0, -0.039, 0.070],  # right_foot
+        [0.0, 0.145, 0.0],  # neck
+        [0.045, 0.070, 0.0],  # left_collar
+        [-0.045, 0.070, 0.0],  # right_collar
+        [0.0, 0.050, 0.010],  # head
+        [0.085, 0.018, 0.0],  # left_shoulder
+        [-0.085, 0.018, 0.0],  # right_shoulder
+        [0.186, 0.0, 0.0],  # left_elbow
+        [-0.186, 0.0, 0.0],  # right_elbow
+        [0.146, 0.0, 0.0],  # left_wrist
+        [-0.146, 0.0, 0.0],  # right_wrist
+    ]
+)
 
 
 def rest_offsets(height: float | jax.Array = 1.7, arm_scale: float | jax.Array = 1.0) -> jax.Array:

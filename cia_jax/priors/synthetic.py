@@ -254,8 +254,11 @@ def _render(plan: dict, key: jax.Array) -> dict:
     cam_pts = jnp.einsum("ij,tkj->tki", world_to_cam, corners - eye)
     px = kin.project(cam_pts, focal, center)
     mark_r = 0.02 * (1.0 - erased) + 0.002
-    mark_pts = plan["marks"][None, :, None, :] + mark_r[..., None, None] * jnp.array(
-        [[1.0, 1, 0], [-1, -1, 0], [1, -1, 0], [-1, 1, 0]])[None, None]  # fmt: skip
+    mark_pts = (
+        plan["marks"][None, :, None, :]
+        + mark_r[..., None, None]
+        * jnp.array([[1.0, 1, 0], [-1, -1, 0], [1, -1, 0], [-1, 1, 0]])[None, None]
+    )
     mark_cam = jnp.einsum("ij,tmkj->tmki", world_to_cam, mark_pts - eye)
     mpx = kin.project(mark_cam, focal, center).reshape(T_MAX, -1, 2)
     box_obj = jnp.concatenate([px.min(axis=1), px.max(axis=1)], axis=1)
@@ -275,11 +278,20 @@ def _render(plan: dict, key: jax.Array) -> dict:
     )
     wrist_rot = unwrap_axis_angle(wrist_rot)  # continuous in time (fingers-down is near pi)
     return dict(
-        wrist_pos=wrist_pos, wrist_rot=wrist_rot, keypoints_2d=jnp.clip(kp, 0.0, 1.0),
-        contact=contact_obs, object_box=jnp.clip(box, 0.0, 1.0), body_pose=noisy_pose,
-        global_orient=global_orient, phase=phase, length=length, target=plan["target"], contact_point=_ref_at(plan, _phase_marks(plan)[0])[0],
-        planned_pos=pos, true_body_pose=body_pose,
-    )  # fmt: skip
+        wrist_pos=wrist_pos,
+        wrist_rot=wrist_rot,
+        keypoints_2d=jnp.clip(kp, 0.0, 1.0),
+        contact=contact_obs,
+        object_box=jnp.clip(box, 0.0, 1.0),
+        body_pose=noisy_pose,
+        global_orient=global_orient,
+        phase=phase,
+        length=length,
+        target=plan["target"],
+        contact_point=_ref_at(plan, _phase_marks(plan)[0])[0],
+        planned_pos=pos,
+        true_body_pose=body_pose,
+    )
 
 
 _render_batch = jax.jit(jax.vmap(_render))

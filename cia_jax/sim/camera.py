@@ -52,9 +52,11 @@ def head_camera() -> PinholeCamera:
     rows = np.stack([CAMERA_ROT[:, 0], -CAMERA_ROT[:, 1], -CAMERA_ROT[:, 2]])
     f32 = lambda x: jnp.asarray(np.asarray(x, np.float32))
     return PinholeCamera(
-        eye=f32(CAMERA_POS), world_to_cam=f32(rows),
-        focal=f32([FOCAL_PX / WIDTH, FOCAL_PX / HEIGHT]), center=f32([0.5, 0.5]),
-    )  # fmt: skip
+        eye=f32(CAMERA_POS),
+        world_to_cam=f32(rows),
+        focal=f32([FOCAL_PX / WIDTH, FOCAL_PX / HEIGHT]),
+        center=f32([0.5, 0.5]),
+    )
 
 
 def scene_key(layout) -> jax.Array:

@@ -102,9 +102,16 @@ def view_c(m: mujoco.MjModel, d: mujoco.MjData) -> StateView:
         pos[:n] = d.contact.pos[:n]
     f = lambda x: np.asarray(x, np.float32)
     return StateView(
-        f(d.qpos), f(d.site_xpos), f(d.site_xmat).reshape(-1, 3, 3), f(d.geom_xpos),
-        f(d.geom_xmat).reshape(-1, 3, 3), f(d.xpos), geom, dist, pos,
-    )  # fmt: skip
+        f(d.qpos),
+        f(d.site_xpos),
+        f(d.site_xmat).reshape(-1, 3, 3),
+        f(d.geom_xpos),
+        f(d.geom_xmat).reshape(-1, 3, 3),
+        f(d.xpos),
+        geom,
+        dist,
+        pos,
+    )
 
 
 def _box_corners(task: str, geom_size: jax.Array, layout: scenes.Layout, v: StateView):
@@ -143,9 +150,13 @@ def observe(task, geom_size, layout, v: StateView, qpos0, erased, cam: PinholeCa
 def _result(task, obs, q_cmd, layout, dt) -> RolloutResult:
     steps = obs["tcp"].shape[0]
     priors = Priors(
-        wrist_pos=obs["tcp"], wrist_rot=obs["rot"], keypoints_2d=obs["kp"],
-        contact=obs["contact"], object_box=obs["box"], mask=jnp.ones(steps, bool),
-    )  # fmt: skip
+        wrist_pos=obs["tcp"],
+        wrist_rot=obs["rot"],
+        keypoints_2d=obs["kp"],
+        contact=obs["contact"],
+        object_box=obs["box"],
+        mask=jnp.ones(steps, bool),
+    )
     return RolloutResult(
         priors=priors,
         success=success.success(task, obs["progress"], layout, dt),

@@ -97,9 +97,13 @@ def ids(task: str) -> SceneIds:
         if m.joint(n).name.split("_")[0] in HAND_FINGERS
     }
     return SceneIds(
-        tcp=m.site("tcp").id, palm=m.geom("palm").id, hand_geoms=hand_geoms, arm_qpos=arm,
-        hand_qpos=types.MappingProxyType(hand_qpos), obj=tasks.get(task).object_ids(m),
-    )  # fmt: skip
+        tcp=m.site("tcp").id,
+        palm=m.geom("palm").id,
+        hand_geoms=hand_geoms,
+        arm_qpos=arm,
+        hand_qpos=types.MappingProxyType(hand_qpos),
+        obj=tasks.get(task).object_ids(m),
+    )
 
 
 def initial_hand_qpos(task: str) -> dict[str, float]:
@@ -156,9 +160,15 @@ def _refresh_bounds(task: str, m: mjx.Model) -> mjx.Model:
 
 # geom_rbound / geom_aabb must travel with geom_size: MuJoCo C culls pairs with them.
 LAYOUT_FIELDS = (
-    "body_pos", "geom_size", "geom_pos", "body_mass", "body_inertia", "jnt_range",
-    "geom_rbound", "geom_aabb",
-)  # fmt: skip
+    "body_pos",
+    "geom_size",
+    "geom_pos",
+    "body_mass",
+    "body_inertia",
+    "jnt_range",
+    "geom_rbound",
+    "geom_aabb",
+)
 
 
 def to_mj_model(task: str, m: mjx.Model, fields=LAYOUT_FIELDS) -> mujoco.MjModel:

@@ -23,9 +23,20 @@ from cia_jax.tasks.grasp import GRASP
 from cia_jax.tasks.wipe import WIPE
 
 __all__ = [
-    "HOME_RANGES", "LAYOUT_RANGES", "N_MARKS", "TASKS", "Layout", "ObjectIds", "SceneIds",
-    "Task", "check_task", "get", "register", "robot_command", "unregister",
-]  # fmt: skip
+    "HOME_RANGES",
+    "LAYOUT_RANGES",
+    "N_MARKS",
+    "TASKS",
+    "Layout",
+    "ObjectIds",
+    "SceneIds",
+    "Task",
+    "check_task",
+    "get",
+    "register",
+    "robot_command",
+    "unregister",
+]
 
 
 class Registry(Mapping):

@@ -68,10 +68,19 @@ def default_fields() -> dict:
     """The `Layout` fields at their defaults (zeros), for a family to update."""
     f0 = jnp.float32(0.0)
     return dict(
-        target=jnp.zeros(3, jnp.float32), table_z=f0, shape=jnp.int32(0), half=f0, mass=f0,
-        lift=f0, travel=f0, size_id=jnp.int32(0), door_width=f0, angle=f0, stroke=f0,
+        target=jnp.zeros(3, jnp.float32),
+        table_z=f0,
+        shape=jnp.int32(0),
+        half=f0,
+        mass=f0,
+        lift=f0,
+        travel=f0,
+        size_id=jnp.int32(0),
+        door_width=f0,
+        angle=f0,
+        stroke=f0,
         marks=jnp.zeros((N_MARKS, 2), jnp.float32),
-    )  # fmt: skip
+    )
 
 
 def uniform(key: jax.Array, lo_hi) -> jax.Array:
@@ -237,8 +246,13 @@ def demo_object(corners, **parts) -> dict:
     """A `Task.demo_object` dict: `corners` and the given parts, the rest at their defaults
     (still, not hinged, no marks)."""
     out = dict(
-        hinge=jnp.array(0.0), hinge_pos=jnp.zeros(3), angles=jnp.zeros(2), attach=jnp.zeros(3),
-        marks=jnp.zeros((N_MARKS, 3)), wipe=jnp.array(0.0), corners=corners,
-    )  # fmt: skip
+        hinge=jnp.array(0.0),
+        hinge_pos=jnp.zeros(3),
+        angles=jnp.zeros(2),
+        attach=jnp.zeros(3),
+        marks=jnp.zeros((N_MARKS, 3)),
+        wipe=jnp.array(0.0),
+        corners=corners,
+    )
     out.update(parts)
     return out

@@ -70,9 +70,12 @@ class Drawer(Task):
         r, k = self.ranges, layout_keys(key)
         lay = default_fields()
         lay.update(
-            target=jnp.stack([uniform(k[i], r[n]) for i, n in enumerate(("handle_x", "handle_y", "handle_z"))]),
-            travel=uniform(k[3], r["travel"]), size_id=jax.random.randint(k[4], (), 0, 2),
-        )  # fmt: skip
+            target=jnp.stack(
+                [uniform(k[i], r[n]) for i, n in enumerate(("handle_x", "handle_y", "handle_z"))]
+            ),
+            travel=uniform(k[3], r["travel"]),
+            size_id=jax.random.randint(k[4], (), 0, 2),
+        )
         return Layout(**lay)
 
     def closed_handle_pos(self, layout):
@@ -106,11 +109,14 @@ class Drawer(Task):
 
     def object_ids(self, m):
         return DrawerIds(
-            body=m.body("drawer").id, geoms=frozen_ids(m.geom("handle").id),
+            body=m.body("drawer").id,
+            geoms=frozen_ids(m.geom("handle").id),
             qpos=int(m.jnt_qposadr[m.joint("drawer_slide").id]),
-            cabinet=m.body("cabinet").id, front=m.geom("drawer_front").id,
-            box=m.geom("drawer_box").id, joint=m.joint("drawer_slide").id,
-        )  # fmt: skip
+            cabinet=m.body("cabinet").id,
+            front=m.geom("drawer_front").id,
+            box=m.geom("drawer_box").id,
+            joint=m.joint("drawer_slide").id,
+        )
 
     def apply_layout(self, ids, m, layout, qpos):
         o, lay = ids.obj, layout

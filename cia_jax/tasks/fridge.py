@@ -132,11 +132,13 @@ class Fridge(Task):
 
     def object_ids(self, m):
         return FridgeIds(
-            body=m.body("door").id, geoms=frozen_ids(m.geom("door_handle").id),
+            body=m.body("door").id,
+            geoms=frozen_ids(m.geom("door_handle").id),
             qpos=int(m.jnt_qposadr[m.joint("door_hinge").id]),
-            fridge=m.body("fridge").id, panel=m.geom("door_panel").id,
+            fridge=m.body("fridge").id,
+            panel=m.geom("door_panel").id,
             shell=m.geom("fridge_shell").id,
-        )  # fmt: skip
+        )
 
     def apply_layout(self, ids, m, layout, qpos):
         o, lay = ids.obj, layout

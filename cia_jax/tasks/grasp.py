@@ -63,10 +63,15 @@ class Grasp(Task):
         lay = default_fields()
         half, tz = uniform(k[3], r["object_half"]), uniform(k[2], r["table_z"])
         lay.update(
-            target=jnp.stack([uniform(k[0], r["object_x"]), uniform(k[1], r["object_y"]), tz + half]),
-            table_z=tz, half=half, shape=jax.random.randint(k[4], (), 0, 3),
-            mass=uniform(k[5], MASS_RANGE), lift=uniform(k[6], r["lift"]),
-        )  # fmt: skip
+            target=jnp.stack(
+                [uniform(k[0], r["object_x"]), uniform(k[1], r["object_y"]), tz + half]
+            ),
+            table_z=tz,
+            half=half,
+            shape=jax.random.randint(k[4], (), 0, 3),
+            mass=uniform(k[5], MASS_RANGE),
+            lift=uniform(k[6], r["lift"]),
+        )
         return Layout(**lay)
 
     def scene_parts(self, hand_geoms):

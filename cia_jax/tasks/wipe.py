@@ -66,9 +66,11 @@ class Wipe(Task):
         u = jax.random.uniform(k[4], (N_MARKS, 2), jnp.float32, -1.0, 1.0)
         marks = jnp.stack([bx + MARK_SPREAD_X * u[:, 0], by + stroke * u[:, 1]], axis=1)
         lay.update(
-            target=jnp.stack([bx, by, tz + 2 * BOARD_HALF[2]]), table_z=tz, stroke=stroke,
+            target=jnp.stack([bx, by, tz + 2 * BOARD_HALF[2]]),
+            table_z=tz,
+            stroke=stroke,
             marks=marks,
-        )  # fmt: skip
+        )
         return Layout(**lay)
 
     def scene_parts(self, hand_geoms):
@@ -86,10 +88,12 @@ class Wipe(Task):
 
     def object_ids(self, m):
         return WipeIds(
-            body=m.body("board").id, geoms=frozen_ids(m.geom("board").id), qpos=-1,
+            body=m.body("board").id,
+            geoms=frozen_ids(m.geom("board").id),
+            qpos=-1,
             table=m.body("table").id,
             marks=frozen_ids(*(m.geom(f"mark{i}").id for i in range(N_MARKS))),
-        )  # fmt: skip
+        )
 
     def apply_layout(self, ids, m, layout, qpos):
         o, lay = ids.obj, layout
@@ -153,6 +157,10 @@ class Wipe(Task):
 
 
 WIPE = Wipe(
-    name="wipe", ranges=RANGES, label="Wipe", phase_times=(0.25, 0.85),
-    offset=(0.05, 0.0, 0.0), open_hand=True,
-)  # fmt: skip
+    name="wipe",
+    ranges=RANGES,
+    label="Wipe",
+    phase_times=(0.25, 0.85),
+    offset=(0.05, 0.0, 0.0),
+    open_hand=True,
+)

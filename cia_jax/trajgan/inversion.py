@@ -104,8 +104,21 @@ class _Pool(NamedTuple):
 
 
 @functools.partial(jax.jit, static_argnames=("restarts", "bank_size", "pool"))
-def _invert(params, targets, key, eta, max_steps, lr, max_norm, patience, min_delta, *,
-            restarts, bank_size, pool):  # fmt: skip
+def _invert(
+    params,
+    targets,
+    key,
+    eta,
+    max_steps,
+    lr,
+    max_norm,
+    patience,
+    min_delta,
+    *,
+    restarts,
+    bank_size,
+    pool,
+):
     b = targets.shape[0]
     r = min(restarts, bank_size)
     p_count = b * r
@@ -177,8 +190,22 @@ def _invert(params, targets, key, eta, max_steps, lr, max_norm, patience, min_de
         done_ext = jnp.concatenate([tgt_done, jnp.array([True])])
         finished = done_ext[tgt] | (t >= max_steps) | (since >= patience)
         slot_p = jnp.where(finished, p_count, slot_p)
-        return _Pool(s.it + 1, next_q, slot_p, v, opt_state, best, best_v, ref, since, t,
-                     res_loss, res_v, res_steps, tgt_done)  # fmt: skip
+        return _Pool(
+            s.it + 1,
+            next_q,
+            slot_p,
+            v,
+            opt_state,
+            best,
+            best_v,
+            ref,
+            since,
+            t,
+            res_loss,
+            res_v,
+            res_steps,
+            tgt_done,
+        )
 
     def cond(s: _Pool) -> jax.Array:
         busy = jnp.any(s.slot_p < p_count) | (s.next_q < q_len)
@@ -186,12 +213,21 @@ def _invert(params, targets, key, eta, max_steps, lr, max_norm, patience, min_de
 
     zeros_w = jnp.zeros((w,), jnp.int32)
     init = _Pool(
-        it=jnp.zeros((), jnp.int32), next_q=jnp.zeros((), jnp.int32),
-        slot_p=jnp.full((w,), p_count), v=jnp.zeros((w, latent)),
-        opt=jax.vmap(opt.init)(jnp.zeros((w, latent))), best=jnp.full((w,), jnp.inf),
-        best_v=jnp.zeros((w, latent)), ref=jnp.full((w,), jnp.inf), since=zeros_w, t=zeros_w, res_loss=init_loss,
-        res_v=start, res_steps=jnp.zeros((p_count,), jnp.int32), tgt_done=done0,
-    )  # fmt: skip
+        it=jnp.zeros((), jnp.int32),
+        next_q=jnp.zeros((), jnp.int32),
+        slot_p=jnp.full((w,), p_count),
+        v=jnp.zeros((w, latent)),
+        opt=jax.vmap(opt.init)(jnp.zeros((w, latent))),
+        best=jnp.full((w,), jnp.inf),
+        best_v=jnp.zeros((w, latent)),
+        ref=jnp.full((w,), jnp.inf),
+        since=zeros_w,
+        t=zeros_w,
+        res_loss=init_loss,
+        res_v=start,
+        res_steps=jnp.zeros((p_count,), jnp.int32),
+        tgt_done=done0,
+    )
     s = jax.lax.while_loop(cond, body, init)
     res_loss = s.res_loss.reshape(r, b)
     j = jnp.argmin(res_loss, axis=0)
@@ -241,6 +277,16 @@ def invert(
         raise ValueError(f"invert: targets shape {list(targets.shape)}, expected [B,3]")
     f = lambda x, dt=jnp.float32: jnp.asarray(x, dt)
     return _invert(
-        params, targets, key, f(eta), f(max_steps, jnp.int32), f(lr), f(max_norm),
-        f(patience, jnp.int32), f(min_delta), restarts=restarts, bank_size=bank_size, pool=pool,
-    )  # fmt: skip
+        params,
+        targets,
+        key,
+        f(eta),
+        f(max_steps, jnp.int32),
+        f(lr),
+        f(max_norm),
+        f(patience, jnp.int32),
+        f(min_delta),
+        restarts=restarts,
+        bank_size=bank_size,
+        pool=pool,
+    )

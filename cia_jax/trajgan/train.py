@@ -157,9 +157,13 @@ def train_step(
         dc_adv = jnp.mean(jax.nn.softplus(logits_cf) + jax.nn.softplus(-logits_cr))
         loss = d_adv + dc_adv + 0.5 * (config.r1_gamma * r1 + config.r1_gamma_c * r1_c)
         aux = dict(
-            d_loss=d_adv, dc_loss=dc_adv, r1=r1, r1_c=r1_c,
-            d_real=jnp.mean(logits_r), d_fake=jnp.mean(logits_f),
-        )  # fmt: skip
+            d_loss=d_adv,
+            dc_loss=dc_adv,
+            r1=r1,
+            r1_c=r1_c,
+            d_real=jnp.mean(logits_r),
+            d_fake=jnp.mean(logits_f),
+        )
         return loss, aux
 
     (_, d_metrics), d_grads = jax.value_and_grad(d_loss_fn, has_aux=True)(state.d_params)
@@ -178,9 +182,13 @@ def train_step(
     g_params = optax.apply_updates(state.g_params, g_updates)
     g_ema = optax.incremental_update(g_params, state.g_ema, 1.0 - config.ema_decay)
     state = state.replace(
-        step=state.step + 1, g_params=g_params, g_ema=g_ema, d_params=d_params, g_opt=g_opt,
+        step=state.step + 1,
+        g_params=g_params,
+        g_ema=g_ema,
+        d_params=d_params,
+        g_opt=g_opt,
         d_opt=d_opt,
-    )  # fmt: skip
+    )
     return state, {**d_metrics, "g_loss": g_adv, "g_loss_c": g_adv_c}
 
 

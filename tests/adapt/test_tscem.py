@@ -91,10 +91,18 @@ def test_tell_matches_numpy_reference(alpha):
     fitness[3] = np.nan  # a refused execution ranks last
     new_state = strat.tell(state, k, beta, jnp.asarray(fitness))
     order, ref = _numpy_tell(
-        float(state.mu_k), float(state.sigma_k), float(state.mu_beta), float(state.sigma_beta),
-        np.asarray(k), np.asarray(beta), fitness, 5, alpha, strat.min_sigma_k,
+        float(state.mu_k),
+        float(state.sigma_k),
+        float(state.mu_beta),
+        float(state.sigma_beta),
+        np.asarray(k),
+        np.asarray(beta),
+        fitness,
+        5,
+        alpha,
+        strat.min_sigma_k,
         strat.min_sigma_beta,
-    )  # fmt: skip
+    )
     got = [new_state.mu_k, new_state.sigma_k, new_state.mu_beta, new_state.sigma_beta]
     np.testing.assert_allclose(np.array(got, np.float64), ref, rtol=1e-5, atol=1e-6)
     assert 3 not in order
@@ -112,9 +120,11 @@ def test_sampling_statistics():
     directions, v_init, _ = _problem(3)
     strat = TSCEM(num_directions=K, population=4096, elites=5)
     state = strat.init(directions, v_init).replace(
-        mu_k=jnp.float32(1.2), sigma_k=jnp.float32(0.7), mu_beta=jnp.float32(-0.4),
+        mu_k=jnp.float32(1.2),
+        sigma_k=jnp.float32(0.7),
+        mu_beta=jnp.float32(-0.4),
         sigma_beta=jnp.float32(0.25),
-    )  # fmt: skip
+    )
     _, k, beta, _ = strat.ask(state, jax.random.PRNGKey(11))
     b = np.asarray(beta)
     assert abs(b.mean() + 0.4) < 0.02 and abs(b.std() - 0.25) < 0.02
@@ -197,9 +207,18 @@ def test_elite_count_as_data_equals_sliced_tell_and_compiles_once():
                 np.asarray(getattr(got, name)), np.asarray(getattr(ref, name)), f"m={m} {name}"
             )
         _, new = _numpy_tell(
-            0.0, 0.0, 0.0, 0.0, np.asarray(k[:m]), np.asarray(beta[:m]), fitness[:m], n, 0.0,
-            strat.min_sigma_k, strat.min_sigma_beta,
-        )  # fmt: skip
+            0.0,
+            0.0,
+            0.0,
+            0.0,
+            np.asarray(k[:m]),
+            np.asarray(beta[:m]),
+            fitness[:m],
+            n,
+            0.0,
+            strat.min_sigma_k,
+            strat.min_sigma_beta,
+        )
         got4 = np.asarray([got.mu_k, got.sigma_k, got.mu_beta, got.sigma_beta], np.float64)
         np.testing.assert_allclose(got4, new, rtol=1e-5, atol=1e-6, err_msg=f"m={m}")
     # Counts 1, 2 and 3 over eight calls: one compiled `tell`.

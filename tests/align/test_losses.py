@@ -261,7 +261,7 @@ def test_fused_backward_matches_autodiff_and_finite_differences():
     g_t_one = jax.grad(
         lambda t: losses.total_loss(
             *(z[k] for z in zs), t, mask_i=mask_i[k], mask_j=mask_j[k], impl="fused"
-        )[0]  # fmt: skip
+        )[0]
     )(0.1)
     np.testing.assert_allclose(float(g_t_one), fd_t, rtol=2e-2, atol=2e-3)
 

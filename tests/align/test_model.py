@@ -81,9 +81,13 @@ def test_6d_rotation_input_is_continuous_at_pi():
     n = np.array([1.0, -1.0, 0.0]) / np.sqrt(2.0)
     aa = np.stack([np.pi * n * (1 if i % 2 else -1) for i in range(t)]).astype(np.float32)
     p = Priors(
-        wrist_pos=jnp.zeros((t, 3)), wrist_rot=jnp.asarray(aa), keypoints_2d=jnp.full((t, 1, 2), 0.5),
-        contact=jnp.zeros(t), object_box=jnp.full((t, 4), 0.5), mask=jnp.ones(t, bool),
-    )  # fmt: skip
+        wrist_pos=jnp.zeros((t, 3)),
+        wrist_rot=jnp.asarray(aa),
+        keypoints_2d=jnp.full((t, 1, 2), 0.5),
+        contact=jnp.zeros(t),
+        object_box=jnp.full((t, 4), 0.5),
+        mask=jnp.ones(t, bool),
+    )
     cfg = model.IAAConfig(window=3, dim=16, heads=2, temporal_layers=1, out_dim=8, rotation="6d")
     action, _ = model.frame_features(p, cfg)
     assert action.shape == (t, cfg.action_dim)

@@ -23,9 +23,13 @@ def _priors(traj):
     t = traj.shape[-2]
     lead = traj.shape[:-2]
     return Priors(
-        wrist_pos=traj[..., :3], wrist_rot=traj[..., 3:6], keypoints_2d=traj[..., None, :2],
-        contact=traj[..., 6], object_box=jnp.zeros((*lead, t, 4)), mask=jnp.ones((*lead, t), bool),
-    )  # fmt: skip
+        wrist_pos=traj[..., :3],
+        wrist_rot=traj[..., 3:6],
+        keypoints_2d=traj[..., None, :2],
+        contact=traj[..., 6],
+        object_box=jnp.zeros((*lead, t, 4)),
+        mask=jnp.ones((*lead, t), bool),
+    )
 
 
 class FakeRobot:
@@ -48,8 +52,14 @@ def learned():
     data = jnp.asarray(np.random.default_rng(0).normal(size=(8, STEPS, 7)), jnp.float32)
     gan = to_params(cfg, init_state(cfg, data, jax.random.PRNGKey(0)))
     dirs = jnp.eye(8)[:3]
-    return Learned(iaa_params=None, iaa_config=None, gan_params=gan, directions=dirs,
-                   z_human=jnp.zeros((1, 4, 2)), mask_human=jnp.ones((1, 4), bool))  # fmt: skip
+    return Learned(
+        iaa_params=None,
+        iaa_config=None,
+        gan_params=gan,
+        directions=dirs,
+        z_human=jnp.zeros((1, 4, 2)),
+        mask_human=jnp.ones((1, 4), bool),
+    )
 
 
 CFG = AdaptConfig(
@@ -66,9 +76,18 @@ def _run(run, learned, tmp_path, fitness):
         return fitness(p)
 
     simulate = lambda layouts, trajs, starts=None: (_priors(trajs), jnp.zeros(trajs.shape[0], bool))
-    runner = ablations.make_runner(run, "grasp", learned, CFG, simulate, robot, lambda lay: jnp.array([0.3, -0.2, 0.0]),
-                                   ExecutionLog(tmp_path / f"{run}.jsonl"), lambda s: None,
-                                   cls_fitness=fit if run == "no_iaaformer" else None)  # fmt: skip
+    runner = ablations.make_runner(
+        run,
+        "grasp",
+        learned,
+        CFG,
+        simulate,
+        robot,
+        lambda lay: jnp.array([0.3, -0.2, 0.0]),
+        ExecutionLog(tmp_path / f"{run}.jsonl"),
+        lambda s: None,
+        cls_fitness=fit if run == "no_iaaformer" else None,
+    )
     if run != "no_iaaformer":
         runner.fitness_fn = fit  # score without an IAAformer (the init latent path is under test)
     row = runner.run_trial(0, None, jax.random.PRNGKey(5))
@@ -123,8 +142,17 @@ def test_finished_trial_is_read_back_from_the_log_without_simulating(learned, tm
         return _priors(trajs), jnp.zeros(trajs.shape[0], bool)
 
     def runner(robot, log):
-        r = ablations.make_runner("no_inversion", "grasp", learned, CFG, simulate, robot,
-                                  lambda lay: jnp.array([0.3, -0.2, 0.0]), log, lambda s: None)  # fmt: skip
+        r = ablations.make_runner(
+            "no_inversion",
+            "grasp",
+            learned,
+            CFG,
+            simulate,
+            robot,
+            lambda lay: jnp.array([0.3, -0.2, 0.0]),
+            log,
+            lambda s: None,
+        )
         r.fitness_fn = lambda p, key: score(p)
         return r
 

@@ -41,8 +41,9 @@ def test_early_stopping_reports_the_held_out_accuracy_of_what_it_returns():
     x, y = _gaussians(rng, 40, d=30)  # few samples, many dims: training overfits
     xv, yv = _gaussians(rng, 200, d=30)
     cfg = cls.ClassifierConfig(hidden=(64,), steps=1500, l2=0.0, label_smoothing=0.0, lr=1e-2)
-    p, rep = cls.fit(cfg, jnp.asarray(x), jnp.asarray(y), jax.random.PRNGKey(0),
-                     jnp.asarray(xv), jnp.asarray(yv))  # fmt: skip
+    p, rep = cls.fit(
+        cfg, jnp.asarray(x), jnp.asarray(y), jax.random.PRNGKey(0), jnp.asarray(xv), jnp.asarray(yv)
+    )
     z = np.asarray(cls.logits(p, jnp.asarray(xv)))
     acc = np.mean((z > 0) == (yv > 0.5))  # balanced classes: plain accuracy = balanced accuracy
     np.testing.assert_allclose(float(rep["val_accuracy"]), acc, atol=1e-6)
@@ -94,8 +95,12 @@ def test_video_classifier_is_smoothed_and_reward_is_log_odds_on_last_frame():
     ph, pr = np.asarray(cls.p_human(p, human)), np.asarray(cls.p_human(p, robot))
     assert ph.min() > 0.8 and pr.max() < 0.2  # separated ...
     assert ph.max() < 0.97 and pr.min() > 0.03  # ... but not saturated (targets 0.95 / 0.05)
-    raw = cls.train_on_videos(cls.ClassifierConfig(frames=8, steps=300, l2=0.0, label_smoothing=0.0),
-                              human, robot, jax.random.PRNGKey(3))[0]  # fmt: skip
+    raw = cls.train_on_videos(
+        cls.ClassifierConfig(frames=8, steps=300, l2=0.0, label_smoothing=0.0),
+        human,
+        robot,
+        jax.random.PRNGKey(3),
+    )[0]
     assert np.median(np.asarray(cls.p_human(raw, robot))) < 0.01  # unregularised, it saturates
     lo = np.asarray(cls.log_odds(p, robot))
     np.testing.assert_allclose(1 / (1 + np.exp(-lo)), pr, rtol=1e-5)

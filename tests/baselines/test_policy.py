@@ -53,8 +53,16 @@ def test_medoid_start_is_the_brute_force_medoid():
     trajs[:, 0, :3], trajs[:, 0, 3:6] = pos, rv
     trajs[:, 1:] = 5.0  # only the start rows matter
     r = Rotation.from_rotvec(rv)
-    d = np.array([[np.linalg.norm(pos[i] - pos[j]) + pol.ROT_METRES_PER_RAD * (r[j] * r[i].inv()).magnitude()
-                   for j in range(n)] for i in range(n)])  # fmt: skip
+    d = np.array(
+        [
+            [
+                np.linalg.norm(pos[i] - pos[j])
+                + pol.ROT_METRES_PER_RAD * (r[j] * r[i].inv()).magnitude()
+                for j in range(n)
+            ]
+            for i in range(n)
+        ]
+    )
     np.testing.assert_allclose(
         np.asarray(jax.jit(pol.start_distances)(jnp.asarray(trajs[:, 0]))), d, atol=1e-4
     )

@@ -58,8 +58,18 @@ def test_table_puts_each_paper_number_beside_its_own_cell(tmp_path):
 
 def _quick_grasp(module: str, workdir) -> subprocess.CompletedProcess:
     """`python -m experiments.MODULE --quick --tasks grasp --trials 1`, asserted to exit 0."""
-    cmd = [sys.executable, "-m", f"experiments.{module}", "--quick", "--tasks", "grasp", "--trials", "1",
-           "--workdir", str(workdir)]  # fmt: skip
+    cmd = [
+        sys.executable,
+        "-m",
+        f"experiments.{module}",
+        "--quick",
+        "--tasks",
+        "grasp",
+        "--trials",
+        "1",
+        "--workdir",
+        str(workdir),
+    ]
     r = subprocess.run(cmd, capture_output=True, text=True, timeout=3600)
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
     return r
@@ -98,8 +108,11 @@ def test_table5_quick_end_to_end_and_read_back(tmp_path):
         "cia",
     }
     logs = sorted((tmp_path / "grasp" / "baselines").glob("*_plan_executions.jsonl"))
-    assert [p.name for p in logs] == ["cia_plan_executions.jsonl", "no_iaaformer_plan_executions.jsonl",
-                                      "no_inversion_plan_executions.jsonl"]  # fmt: skip
+    assert [p.name for p in logs] == [
+        "cia_plan_executions.jsonl",
+        "no_iaaformer_plan_executions.jsonl",
+        "no_inversion_plan_executions.jsonl",
+    ]
     before = [p.read_bytes() for p in logs]
     again = _quick_grasp("table5", tmp_path)
     # every finished trial is read from its log: same table, nothing executed or appended
@@ -112,8 +125,10 @@ def test_table5_quick_end_to_end_and_read_back(tmp_path):
 
 
 def test_safety_summary_counts_rejections_by_first_failed_check(tmp_path):
-    msg = ("trajectory rejected before execution: IK infeasible within joint limits at frame 3: "
-           "residual 5.6 mm, 0.8 deg (bounds 5 mm, 3 deg); joint 4 speed 457 deg/s over the limit")  # fmt: skip
+    msg = (
+        "trajectory rejected before execution: IK infeasible within joint limits at frame 3: "
+        "residual 5.6 mm, 0.8 deg (bounds 5 mm, 3 deg); joint 4 speed 457 deg/s over the limit"
+    )
     speed = "trajectory rejected before execution: joint 6 speed 301 deg/s over the limit 225 deg/s"
     rows = [
         {"bc_raw_unsafe": msg, "bc_rejected": None, "bc_plan_shift_m": 0.01},

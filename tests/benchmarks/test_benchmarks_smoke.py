@@ -70,9 +70,20 @@ def test_compile_counter_counts_new_shapes_only():
 def test_bench_one_without_torch_reports_rates_and_no_recompilation():
     peaks = {"fp32": 1e11, "bytes_per_s": 1e10}
     row = bench_losses.bench_one(
-        "total", "fwd+bwd", 2, 8, "float32", device="cpu", torch_ok=False, compile_it=False,
-        numpy_it=False, peaks=peaks, rounds=2, target_s=0.001, precision="default",
-    )  # fmt: skip
+        "total",
+        "fwd+bwd",
+        2,
+        8,
+        "float32",
+        device="cpu",
+        torch_ok=False,
+        compile_it=False,
+        numpy_it=False,
+        peaks=peaks,
+        rounds=2,
+        target_s=0.001,
+        precision="default",
+    )
     jx = row["impls"]["jax"]
     assert row["jax_compiles_while_timing"] == 0
     assert jx["median_s"] > 0 and np.isclose(jx["pairs_per_s"], 2 / jx["median_s"])
@@ -111,16 +122,30 @@ def test_cpu_peaks_state_the_detected_isa(tmp_path):
 def test_gpu_rows_run_on_the_cpu_at_tiny_sizes(tmp_path, capsys):
     # The code path of the GPU rows (fp32, TF32, bf16; --gpu-grid with replaced sizes).
     payload = bench_losses.main(
-        ["--gpu-grid", "--batches", "2", "--lengths", "4", "--rounds", "1", "--no-torch",
-         "--out", str(tmp_path)]
-    )  # fmt: skip
+        [
+            "--gpu-grid",
+            "--batches",
+            "2",
+            "--lengths",
+            "4",
+            "--rounds",
+            "1",
+            "--no-torch",
+            "--out",
+            str(tmp_path),
+        ]
+    )
     assert payload["errors"] == []
     got = {(r["mode"], r["dtype"], r["precision"]) for r in payload["rows"]}
-    want = {(mo, dt, pr) for mo in ("fwd", "fwd+bwd")
-            for dt, pr in (("float32", "default"), ("float32", "tf32"), ("bfloat16", "default"))}  # fmt: skip
+    want = {
+        (mo, dt, pr)
+        for mo in ("fwd", "fwd+bwd")
+        for dt, pr in (("float32", "default"), ("float32", "tf32"), ("bfloat16", "default"))
+    }
     assert got == want
-    assert all(r["B"] == 2 and r["M"] == 4 and r["jax_compiles_while_timing"] == 0
-               for r in payload["rows"])  # fmt: skip
+    assert all(
+        r["B"] == 2 and r["M"] == 4 and r["jax_compiles_while_timing"] == 0 for r in payload["rows"]
+    )
     assert payload["peaks"]["vector_isa"]["isa"] == payload["device"]["cpu_vector_isa"]
     assert (tmp_path / "losses_cpu_gpu_grid.json").exists()
     sizes = {(b, m) for _, _, b, m, _, _ in bench_losses.gpu_rows()}

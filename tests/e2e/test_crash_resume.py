@@ -121,7 +121,15 @@ def test_unreachable_controller_exits_2_with_one_line_and_the_log_intact(tiny_re
     with socket.socket() as s:  # a port nobody listens on
         s.bind(("127.0.0.1", 0))
         port = s.getsockname()[1]
-    cmd = [*_cmd(work), "--hardware", "realman", "--robot-ip", "127.0.0.1", "--robot-port", str(port)]  # fmt: skip
+    cmd = [
+        *_cmd(work),
+        "--hardware",
+        "realman",
+        "--robot-ip",
+        "127.0.0.1",
+        "--robot-port",
+        str(port),
+    ]
     r = _run(cmd)
     assert r.returncode == 2, r.stderr[-3000:]
     assert "Traceback" not in r.stderr
@@ -150,9 +158,15 @@ def test_quick_run_killed_at_10_seeded_points_gives_the_uninterrupted_records(tm
     print(f"uninterrupted run: {time.monotonic() - t0:.0f} s")
     want = _records(ref)
     rng = np.random.default_rng(19)
-    points = ["priors:1", f"iaa_epoch:{rng.integers(1, 13)}", f"gan_chunk:{rng.integers(1, 7)}",
-              "inversion:1", f"tscem:{rng.integers(1, 3)}", f"execution:{rng.integers(1, 6)}",
-              f"append:{rng.integers(1, 4)}"] + [float(x) for x in rng.uniform(20.0, 120.0, 3)]  # fmt: skip
+    points = [
+        "priors:1",
+        f"iaa_epoch:{rng.integers(1, 13)}",
+        f"gan_chunk:{rng.integers(1, 7)}",
+        "inversion:1",
+        f"tscem:{rng.integers(1, 3)}",
+        f"execution:{rng.integers(1, 6)}",
+        f"append:{rng.integers(1, 4)}",
+    ] + [float(x) for x in rng.uniform(20.0, 120.0, 3)]
     cmd, landed = _cmd(work, tiny=False, trials=2), []
     for point in points:
         t1 = time.monotonic()

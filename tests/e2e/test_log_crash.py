@@ -19,9 +19,12 @@ def _write(path, recs, tail=b""):
 
 @pytest.mark.parametrize(
     "tail, why",
-    [(b'{"id":"t000/i1/e003","rew', "no newline"), (b'{"id":"t000/i1/e003","rew\n', "not valid JSON"),
-     (json.dumps({"id": "t000/i1/e003"}).encode(), "no newline")],
-)  # fmt: skip
+    [
+        (b'{"id":"t000/i1/e003","rew', "no newline"),
+        (b'{"id":"t000/i1/e003","rew\n', "not valid JSON"),
+        (json.dumps({"id": "t000/i1/e003"}).encode(), "no newline"),
+    ],
+)
 def test_torn_last_line_is_reported_moved_aside_and_runs_again(tmp_path, capsys, tail, why):
     path = tmp_path / "executions.jsonl"
     _write(path, RECORDS, tail)

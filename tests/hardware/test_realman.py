@@ -33,10 +33,18 @@ from tests.hardware.hw_fixtures import STEPS, safe_traj, spin_traj
 pytest.importorskip("Robotic_Arm.rm_robot_interface")
 
 HANDSHAKE = [
-    "get_arm_software_info", "get_arm_current_trajectory", "get_realtime_push",
-    "get_current_work_frame", "get_current_tool_frame", "get_install_pose", "get_joint_min_pos",
-    "get_joint_max_pos", "get_joint_max_acc", "get_joint_max_speed", "get_DH_data",
-]  # fmt: skip
+    "get_arm_software_info",
+    "get_arm_current_trajectory",
+    "get_realtime_push",
+    "get_current_work_frame",
+    "get_current_tool_frame",
+    "get_install_pose",
+    "get_joint_min_pos",
+    "get_joint_max_pos",
+    "get_joint_max_acc",
+    "get_joint_max_speed",
+    "get_DH_data",
+]
 CONNECT = HANDSHAKE + ["set_arm_run_mode", "get_current_work_frame", "get_current_tool_frame"]
 MOTION = {"movej", "movep_canfd", "set_hand_angle", "movel", "movej_canfd"}
 START_DEG = np.rad2deg(safety.DEFAULT_START_Q)
@@ -57,9 +65,13 @@ def test_exact_command_sequence_and_recorded_priors(traj, thread_mode):
             ex = robot.execute(traj)
         names = fake.names()
         frame = ["movep_canfd", "get_current_arm_state"]
-        expected = (CONNECT + ["get_current_arm_state", "set_hand_angle", "movej"]
-                    + frame * 4 + ["movep_canfd", "set_hand_angle", "get_current_arm_state"]
-                    + frame * 3)  # fmt: skip
+        expected = (
+            CONNECT
+            + ["get_current_arm_state", "set_hand_angle", "movej"]
+            + frame * 4
+            + ["movep_canfd", "set_hand_angle", "get_current_arm_state"]
+            + frame * 3
+        )
         assert names == expected
         cmds = [c for c in fake.received if c["command"] != "get_current_arm_state"]
         assert [c["mode"] for c in cmds if c["command"] == "set_arm_run_mode"] == [1]
@@ -255,8 +267,9 @@ def test_execute_resamples_to_controller_period():
         with _robot(fake, traj_dt=0.028, dry_run=True) as robot:
             ex = robot.execute(traj)
         assert fake.names().count("movep_canfd") == STEPS  # 0.14 s at 20 ms: 8 frames
-    np.testing.assert_allclose(np.asarray(ex.priors.wrist_pos), resample(traj, 0.028, 0.02)[:, :3],
-                               atol=3e-4)  # fmt: skip
+    np.testing.assert_allclose(
+        np.asarray(ex.priors.wrist_pos), resample(traj, 0.028, 0.02)[:, :3], atol=3e-4
+    )
 
 
 def test_approach_goes_to_the_branch_that_can_follow_the_trajectory():

@@ -29,19 +29,34 @@ MOTION = set(MOTION_COMMANDS) | {"set_hand_angle"}
 
 # fault: (fake controller kwargs, the command (name, occurrence) that faults, recorded reason)
 FAULTS = {
-    "no_reply": ({"no_reply": {"get_current_arm_state": 3}}, ("get_current_arm_state", 3),
-                 "rm_get_current_arm_state returned -2 at frame 1; arm stopped"),
-    "error_code": ({"error_reply": {"set_hand_angle": 2}}, ("set_hand_angle", 2),
-                   "rm_set_hand_angle returned 1 at frame 4; arm stopped"),
+    "no_reply": (
+        {"no_reply": {"get_current_arm_state": 3}},
+        ("get_current_arm_state", 3),
+        "rm_get_current_arm_state returned -2 at frame 1; arm stopped",
+    ),
+    "error_code": (
+        {"error_reply": {"set_hand_angle": 2}},
+        ("set_hand_angle", 2),
+        "rm_set_hand_angle returned 1 at frame 4; arm stopped",
+    ),
     "dropped": ({"drop_after_motion": 4}, ("movep_canfd", 3), "at frame 2; arm stopped"),
-    "arm_error": ({"error_reply": {"get_current_arm_state": 4}}, ("get_current_arm_state", 4),
-                  "arm error codes [4097] at frame 2; arm stopped"),
-}  # fmt: skip
+    "arm_error": (
+        {"error_reply": {"get_current_arm_state": 4}},
+        ("get_current_arm_state", 4),
+        "arm error codes [4097] at frame 2; arm stopped",
+    ),
+}
 
 
 def _runner(robot, log, lines):
-    learned = Learned(iaa_params=None, iaa_config=None, gan_params=None, directions=jnp.eye(8)[:3],
-                      z_human=None, mask_human=None)  # fmt: skip
+    learned = Learned(
+        iaa_params=None,
+        iaa_config=None,
+        gan_params=None,
+        directions=jnp.eye(8)[:3],
+        z_human=None,
+        mask_human=None,
+    )
     cfg = AdaptConfig(population=4, executions=2, elites=2)
     score = lambda p, key: jnp.zeros(p.wrist_pos.shape[0])  # no IAAformer here
     return TrialRunner(

@@ -47,8 +47,9 @@ def test_out_of_workspace_refused(traj):
 
 def test_ik_infeasible_refused_inside_workspace(traj):
     cfg = SafetyConfig()
-    far = np.array([cfg.workspace_high[0] - 0.005, cfg.workspace_low[1] + 0.005,
-                    cfg.workspace_low[2] + 0.005])  # fmt: skip
+    far = np.array(
+        [cfg.workspace_high[0] - 0.005, cfg.workspace_low[1] + 0.005, cfg.workspace_low[2] + 0.005]
+    )
     traj[:, :3] = far  # inside the box, but ~0.9 m from the shoulder (reach ~0.71 m)
     rep = _only(check_trajectory(traj, cfg), "IK infeasible")
     assert not any("workspace" in r for r in rep.reasons)
@@ -85,9 +86,13 @@ def test_bad_shape_refused():
 def test_default_workspace_holds_every_layout():
     low, high = np.asarray(safety.default_workspace()[0]), np.asarray(safety.default_workspace()[1])
     for r in LAYOUT_RANGES.values():
-        for axis, names in enumerate((("object_x", "handle_x", "board_x"),
-                                      ("object_y", "handle_y", "board_y"),
-                                      ("table_z", "handle_z"))):  # fmt: skip
+        for axis, names in enumerate(
+            (
+                ("object_x", "handle_x", "board_x"),
+                ("object_y", "handle_y", "board_y"),
+                ("table_z", "handle_z"),
+            )
+        ):
             for name in names:
                 if name in r:
                     assert low[axis] <= r[name][0] and r[name][1] <= high[axis], name
@@ -106,9 +111,14 @@ def test_ik_matches_realman_algo_forward_kinematics():
         pos.append(np.asarray(p))
         rotvec.append(rotations.matrix_to_axis_angle(np.asarray(r, float), np))
     q, pe, re = safety.trajectory_ik(
-        jnp.asarray(np.array(pos), jnp.float32), jnp.asarray(np.array(rotvec), jnp.float32),
-        jnp.asarray(q_true[0] + 0.05, jnp.float32), LIMIT, 150, 30, jnp.float32(0.03),
-    )  # fmt: skip
+        jnp.asarray(np.array(pos), jnp.float32),
+        jnp.asarray(np.array(rotvec), jnp.float32),
+        jnp.asarray(q_true[0] + 0.05, jnp.float32),
+        LIMIT,
+        150,
+        30,
+        jnp.float32(0.03),
+    )
     assert np.all(np.asarray(pe) < 1e-4) and np.all(np.asarray(re) < 1e-3)
     b, t = np.asarray(rm65.BASE_ROT_IN_ORIGIN), np.asarray(rm65.TCP_IN_FLANGE)
     for qi, p_target in zip(np.asarray(q, float), pos, strict=True):
@@ -135,8 +145,11 @@ def test_batch_matches_single_and_compiles_once(traj):
     n_single, n_batch = safety.trajectory_ik._cache_size(), safety.trajectory_ik_batch._cache_size()
     check_trajectory(safe_traj(dx=0.005), dataclasses.replace(cfg, dt=0.05))  # new values only
     jax.block_until_ready(
-        safety.trajectory_ik_batch(jnp.asarray(trajs[..., :3] + 0.001, jnp.float32),
-                              jnp.asarray(trajs[..., 3:6], jnp.float32), *args)
-    )  # fmt: skip
+        safety.trajectory_ik_batch(
+            jnp.asarray(trajs[..., :3] + 0.001, jnp.float32),
+            jnp.asarray(trajs[..., 3:6], jnp.float32),
+            *args,
+        )
+    )
     assert safety.trajectory_ik._cache_size() == n_single
     assert safety.trajectory_ik_batch._cache_size() == n_batch

@@ -104,13 +104,15 @@ def _compare_iteration(r1, r8, fit_rtol=0.0, fit_atol=0.0, what=""):
     s1, e1, f1, m1 = r1
     s8, e8, f8, m8 = r8
     np.testing.assert_array_equal(np.asarray(e1), np.asarray(e8), err_msg=f"{what} elite latents")
-    np.testing.assert_allclose(np.asarray(f1), np.asarray(f8), fit_rtol, fit_atol,
-                               err_msg=f"{what} elite fitness")  # fmt: skip
+    np.testing.assert_allclose(
+        np.asarray(f1), np.asarray(f8), fit_rtol, fit_atol, err_msg=f"{what} elite fitness"
+    )
     _close(s1, s8, STATE_RTOL, STATE_ATOL, f"{what} state")
     assert int(s1.best_k) == int(s8.best_k) and int(s1.generation) == int(s8.generation)
     for name in ("best_fitness", "mean_fitness", "n_finite"):
-        np.testing.assert_allclose(np.asarray(m1[name]), np.asarray(m8[name]), 1e-6, 1e-6,
-                                   err_msg=f"{what} metric {name}")  # fmt: skip
+        np.testing.assert_allclose(
+            np.asarray(m1[name]), np.asarray(m8[name]), 1e-6, 1e-6, err_msg=f"{what} metric {name}"
+        )
 
 
 def _numpy_topk(fitness, latents, e):
@@ -149,8 +151,9 @@ def check_tscem_synthetic():
     for r1, r8 in _run_both(strategy, state0, aux, _synthetic, mesh.make_mesh(1), iters=2):
         _compare_iteration(r1, r8, what="mesh of 1")
     try:
-        ptscem.sharded_iteration(TSCEM(5, population=12, elites=2), state0,
-                                 jax.random.key(0), _synthetic, m8, aux)  # fmt: skip
+        ptscem.sharded_iteration(
+            TSCEM(5, population=12, elites=2), state0, jax.random.key(0), _synthetic, m8, aux
+        )
     except ValueError as e:
         assert "population" in str(e) and "12" in str(e)
     else:
@@ -192,8 +195,13 @@ def check_tscem_mjx():
     iaa_cfg = IAAConfig(window=5, dim=16, heads=2, temporal_layers=1)
     iaa = init_params(iaa_cfg, jax.random.key(4))
     humans = jax.tree.map(jnp.asarray, random_priors(4, steps, seed=5))
-    aux = ptscem.MJXAux(gan, iaa, embed_batch(iaa, humans, iaa_cfg), humans.mask,
-                        scenes.sample_layout("grasp", jax.random.key(7)))  # fmt: skip
+    aux = ptscem.MJXAux(
+        gan,
+        iaa,
+        embed_batch(iaa, humans, iaa_cfg),
+        humans.mask,
+        scenes.sample_layout("grasp", jax.random.key(7)),
+    )
     evaluate = ptscem.make_mjx_evaluate("grasp", 2, iaa_cfg, n_demos=2)
     assert ptscem.make_mjx_evaluate("grasp", 2, iaa_cfg, n_demos=2) is evaluate
     directions, v_init, _ = _problem(k=4)
@@ -202,8 +210,9 @@ def check_tscem_mjx():
     m8 = mesh.make_mesh(8)
     for it in range(2):
         kk = jax.random.fold_in(jax.random.key(0), it)
-        new, elites, elite_fit, met = ptscem.sharded_iteration(strategy, state, kk, evaluate,
-                                                               m8, aux)  # fmt: skip
+        new, elites, elite_fit, met = ptscem.sharded_iteration(
+            strategy, state, kk, evaluate, m8, aux
+        )
         _, k, beta, _ = strategy.ask(state, jax.random.split(kk)[0])
         k, beta = np.asarray(k), np.asarray(beta)
         fit = np.asarray(met["fitness"])
@@ -340,8 +349,14 @@ def _align_setup():
 
     rng = np.random.default_rng(0)
     data = pad_batch([make_video(rng, int(n)) for n in rng.integers(14, 22, 6)])
-    cfg = T.get_config(model=IAAConfig(window=5, dim=16, heads=2, temporal_layers=1),
-                       frames=6, pairs=8, epochs=2, steps_per_epoch=3, warmup=1)  # fmt: skip
+    cfg = T.get_config(
+        model=IAAConfig(window=5, dim=16, heads=2, temporal_layers=1),
+        frames=6,
+        pairs=8,
+        epochs=2,
+        steps_per_epoch=3,
+        warmup=1,
+    )
     return cfg, data
 
 
@@ -374,18 +389,22 @@ def check_align_dp(method="tcc"):
     assert int(s8.step) == 3
     diff, moved = 0.0, 0.0
     for (path, a), b, c, mu1, mu8 in zip(
-        jax.tree_util.tree_leaves_with_path(s1.params), jax.tree.leaves(s8.params),
-        jax.tree.leaves(state0.params), jax.tree.leaves(s1.opt_state[1][0].mu),
-        jax.tree.leaves(s8.opt_state[1][0].mu), strict=True,
-    ):  # fmt: skip
+        jax.tree_util.tree_leaves_with_path(s1.params),
+        jax.tree.leaves(s8.params),
+        jax.tree.leaves(state0.params),
+        jax.tree.leaves(s1.opt_state[1][0].mu),
+        jax.tree.leaves(s8.opt_state[1][0].mu),
+        strict=True,
+    ):
         name = jax.tree_util.keystr(path)
         a, b, c = np.asarray(a), np.asarray(b), np.asarray(c)
         if "['key']['bias']" in name:
             assert np.abs(a - b).max() <= 3 * cfg.lr, name
             continue
         np.testing.assert_allclose(b, a, PARAM_RTOL, 1e-6, err_msg=f"align {name}")
-        np.testing.assert_allclose(np.asarray(mu8), np.asarray(mu1), PARAM_RTOL, 1e-6,
-                                   err_msg=f"align adam mu {name}")  # fmt: skip
+        np.testing.assert_allclose(
+            np.asarray(mu8), np.asarray(mu1), PARAM_RTOL, 1e-6, err_msg=f"align adam mu {name}"
+        )
         diff, moved = max(diff, np.abs(a - b).max()), max(moved, np.abs(a - c).max())
     assert moved > 1000 * diff, (moved, diff)  # the steps moved the params; DP agrees
     leaf = jax.tree.leaves(s8.params)[0]
@@ -406,8 +425,14 @@ def check_align_epoch_dp():
     e1, _ = T.make_epoch_fn(cfg)(T.init_state(cfg, jax.random.key(0)), data, jax.random.key(2))
     s8 = mesh.replicate(T.init_state(cfg, jax.random.key(0)), m8)
     e8, _ = data_parallel.make_align_epoch_fn(cfg, m8)(s8, data, jax.random.key(2))
-    _close(e1.params, e8.params, PARAM_RTOL, 1e-6, "align epoch params",
-           key_bias_bound=cfg.steps_per_epoch * cfg.lr)  # fmt: skip
+    _close(
+        e1.params,
+        e8.params,
+        PARAM_RTOL,
+        1e-6,
+        "align epoch params",
+        key_bias_bound=cfg.steps_per_epoch * cfg.lr,
+    )
 
 
 def _trajgan_setup():
@@ -415,9 +440,18 @@ def _trajgan_setup():
     from tests.trajgan.trajgan_fixture import dataset
 
     data, _ = dataset(32, 0, steps=16)
-    cfg = TrajGANConfig.quick(steps=16, tokens=8, batch_size=16, fc_widths=(16, 16, 16),
-                              d_model=8, mlp_dim=16, layers=1, d_widths=(32, 16), d_hidden=16,
-                              chunk=2)  # fmt: skip
+    cfg = TrajGANConfig.quick(
+        steps=16,
+        tokens=8,
+        batch_size=16,
+        fc_widths=(16, 16, 16),
+        d_model=8,
+        mlp_dim=16,
+        layers=1,
+        d_widths=(32, 16),
+        d_hidden=16,
+        chunk=2,
+    )
     return cfg, jnp.asarray(data)
 
 
@@ -438,8 +472,14 @@ def check_trajgan_dp():
         _close(met1, met8, 1e-4, 1e-5, f"trajgan metrics step {i}")
     bound = 3 * max(cfg.lr_g, cfg.lr_d)  # 3 Adam steps (the generator has attention too)
     for name in ("g_params", "g_ema", "d_params", "g_opt", "d_opt"):
-        _close(getattr(s1, name), getattr(s8, name), PARAM_RTOL, PARAM_ATOL, f"trajgan {name}",
-               key_bias_bound=bound)  # fmt: skip
+        _close(
+            getattr(s1, name),
+            getattr(s8, name),
+            PARAM_RTOL,
+            PARAM_ATOL,
+            f"trajgan {name}",
+            key_bias_bound=bound,
+        )
 
 
 def check_trajgan_chunk_dp():
@@ -450,8 +490,9 @@ def check_trajgan_chunk_dp():
     m8 = mesh.make_mesh(8)
     state0 = G.init_state(cfg, data, jax.random.key(0))
     c1, _ = G._train_chunk_jit(cfg, state0, data, jax.random.key(3))
-    c8, _ = data_parallel.make_trajgan_chunk_fn(cfg, m8)(mesh.replicate(state0, m8), data,
-                                                          jax.random.key(3))  # fmt: skip
+    c8, _ = data_parallel.make_trajgan_chunk_fn(cfg, m8)(
+        mesh.replicate(state0, m8), data, jax.random.key(3)
+    )
     bound = cfg.chunk * max(cfg.lr_g, cfg.lr_d)
     _close(c1.g_params, c8.g_params, PARAM_RTOL, PARAM_ATOL, "trajgan chunk g_params", bound)
     _close(c1.d_params, c8.d_params, PARAM_RTOL, PARAM_ATOL, "trajgan chunk d_params", bound)
@@ -483,8 +524,10 @@ def check_checkpoint():
         assert back["batch"].addressable_shards[3].data.shape == (2, 3)
         # Onto another mesh (4 devices, batch sharded) and onto one device.
         m4 = mesh.make_mesh(4)
-        target = {"state": checkpoint.abstract_like(state, mesh.replicated(m4)),
-                  "batch": checkpoint.abstract_like(batch, mesh.batch_sharding(m4))}  # fmt: skip
+        target = {
+            "state": checkpoint.abstract_like(state, mesh.replicated(m4)),
+            "batch": checkpoint.abstract_like(batch, mesh.batch_sharding(m4)),
+        }
         back4 = checkpoint.restore(mngr, 5, target)
         _close(tree, back4, 0, 0, "restored onto 4 devices")
         assert back4["batch"].addressable_shards[0].data.shape == (4, 3)
@@ -534,10 +577,15 @@ def main(argv):
             globals()[f"check_{name}"]()
             results[name] = {"ok": True, "error": "", "seconds": time.perf_counter() - t0}
         except Exception:  # reported to the test, which fails with the traceback
-            results[name] = {"ok": False, "error": traceback.format_exc(),
-                             "seconds": time.perf_counter() - t0}  # fmt: skip
-        print(f"{name}: {'ok' if results[name]['ok'] else 'FAILED'} "
-              f"{results[name]['seconds']:.1f} s", flush=True)  # fmt: skip
+            results[name] = {
+                "ok": False,
+                "error": traceback.format_exc(),
+                "seconds": time.perf_counter() - t0,
+            }
+        print(
+            f"{name}: {'ok' if results[name]['ok'] else 'FAILED'} {results[name]['seconds']:.1f} s",
+            flush=True,
+        )
         out.write_text(json.dumps(results, indent=1))
 
 

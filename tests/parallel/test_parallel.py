@@ -28,8 +28,11 @@ def _run(names: list[str], tmp: Path, timeout: int) -> dict:
     env.pop("XLA_FLAGS", None)
     subprocess.run(
         [sys.executable, str(HERE / "checks.py"), str(out), *names],
-        env=env, timeout=timeout, check=False, cwd=HERE.parents[1],
-    )  # fmt: skip
+        env=env,
+        timeout=timeout,
+        check=False,
+        cwd=HERE.parents[1],
+    )
     return json.loads(out.read_text()) if out.exists() else {}
 
 

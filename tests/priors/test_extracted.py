@@ -11,8 +11,15 @@ from cia_jax.priors.synthetic import generate_arrays
 def _extracted(tmp_path, **over):
     v = generate_arrays("grasp", 1, seed=3)[0]
     t = len(v["contact"])
-    arrays = dict(global_orient=v["global_orient"], body_pose=v["body_pose"], transl=np.tile([0.1, 0.2, 2.0], (t, 1)),
-                  object_box=v["object_box"], contact=v["contact"], height=np.array(1.7), task=np.array("grasp"))  # fmt: skip
+    arrays = dict(
+        global_orient=v["global_orient"],
+        body_pose=v["body_pose"],
+        transl=np.tile([0.1, 0.2, 2.0], (t, 1)),
+        object_box=v["object_box"],
+        contact=v["contact"],
+        height=np.array(1.7),
+        task=np.array("grasp"),
+    )
     arrays.update(over)
     path = tmp_path / "x.npz"
     np.savez(path, **{k: v for k, v in arrays.items() if v is not None})
@@ -26,8 +33,12 @@ def test_derived_keys_follow_the_chain_and_smoothing(tmp_path):
     p, meta = load_extracted(path)
     assert meta["task"] == "grasp"
     off = kin.rest_offsets(1.7)
-    raw = np.stack([np.asarray(kin.retarget(jnp.asarray(g), jnp.asarray(b), off)[0])
-                    for g, b in zip(a["global_orient"], a["body_pose"], strict=True)])  # fmt: skip
+    raw = np.stack(
+        [
+            np.asarray(kin.retarget(jnp.asarray(g), jnp.asarray(b), off)[0])
+            for g, b in zip(a["global_orient"], a["body_pose"], strict=True)
+        ]
+    )
     ref = savgol_filter(raw.astype(np.float64), 9, 2, axis=0, mode="interp")
     np.testing.assert_allclose(np.asarray(p.wrist_pos), ref, atol=1e-5)
     assert p.keypoints_2d.shape == (len(a["contact"]), 22, 2)

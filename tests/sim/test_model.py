@@ -81,9 +81,11 @@ def test_model_masses_limits_and_coupling():
     # every geom collides only through explicit pairs
     assert not np.any(m.geom_contype) and not np.any(m.geom_conaffinity)
     allowed = {
-        mujoco.mjtGeom.mjGEOM_PLANE, mujoco.mjtGeom.mjGEOM_BOX,
-        mujoco.mjtGeom.mjGEOM_CAPSULE, mujoco.mjtGeom.mjGEOM_SPHERE,
-    }  # fmt: skip
+        mujoco.mjtGeom.mjGEOM_PLANE,
+        mujoco.mjtGeom.mjGEOM_BOX,
+        mujoco.mjtGeom.mjGEOM_CAPSULE,
+        mujoco.mjtGeom.mjGEOM_SPHERE,
+    }
     assert {int(t) for t in m.geom_type} <= {int(t) for t in allowed}
 
 

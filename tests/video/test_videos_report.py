@@ -150,8 +150,10 @@ def test_the_browser_check_sees_console_errors_and_unplayable_videos(tmp_path):
     if exe is None:
         pytest.skip("Chromium is not installed (apt-get install chromium; .ci/run does)")
     page = tmp_path / "bad.html"
-    page.write_text('<!DOCTYPE html><html><body><video><source src="missing.mp4" type="video/mp4"></video>'
-                    '<script>console.error("boom"); undefinedFunction();</script></body></html>')  # fmt: skip
+    page.write_text(
+        '<!DOCTYPE html><html><body><video><source src="missing.mp4" type="video/mp4"></video>'
+        '<script>console.error("boom"); undefinedFunction();</script></body></html>'
+    )
     out = chromium.check_page(exe, page, tmp_path)
     assert any("boom" in e for e in out["errors"]), out["errors"]
     assert any("undefinedFunction" in e for e in out["errors"]), out["errors"]
