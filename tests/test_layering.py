@@ -39,7 +39,7 @@ STAGES = {
     "benchmarks": 8,
 }
 # Same-stage packages that may import the other (importer, imported).
-SAME_STAGE_ALLOWED: set[tuple[str, str]] = set()
+SAME_STAGE_ALLOWED = {("benchmarks", "experiments")}  # benchmarks.pipeline times experiments.run
 # Leaf modules of stage 0 that import nothing of ours at all.
 LEAVES = ("cia_jax.fault", "cia_jax.checkpoint", "cia_jax.seeds", "cia_jax.kinematics.rotations")
 
