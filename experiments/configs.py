@@ -18,7 +18,6 @@ import typing
 from pathlib import Path
 
 from cia_jax.adapt.config import REWARDS, AdaptConfig
-from cia_jax.tasks import TASKS, check_task
 
 HARDWARE = ("sim", "realman", "dry-run")
 ROLLOUTS = ("auto", "mjx", "c")
@@ -105,7 +104,13 @@ class RunConfig:
 
 def get_config(task: str, quick: bool = False) -> RunConfig:
     """The default config of `task`; `quick=True` shrinks every stage to run in minutes."""
-    check_task(task)
+    from cia_jax.tasks import check_task  # the registry imports JAX: only once a task is read
+
+    return _config(check_task(task), quick)
+
+
+def _config(task: str, quick: bool) -> RunConfig:
+    """`get_config` without the task check (the flag help texts read the defaults)."""
     cfg = RunConfig(task=task)
     if not quick:
         return cfg
@@ -190,14 +195,28 @@ def load_camera(path: Path) -> tuple:
 STAGES = ("priors", "learn", "adapt")
 
 
+class _Parser(argparse.ArgumentParser):
+    """Lists the registered tasks in `--help` only: parsing the flags imports no JAX, so that a
+    held workdir is refused at once (`experiments.run.main`)."""
+
+    task_action: argparse.Action | None = None
+
+    def format_help(self) -> str:
+        from cia_jax.tasks import TASKS
+
+        if self.task_action is not None:
+            self.task_action.help = f"task to learn, one of: {', '.join(TASKS)}"
+        return super().format_help()
+
+
 def parser(
     prog: str = "python -m experiments.run", description: str = ""
 ) -> argparse.ArgumentParser:
     """The flags of `experiments.run`: a config (`from_flags`) and how to run it."""
     d = RunConfig(task="grasp")
-    ap = argparse.ArgumentParser(prog=prog, description=description)
+    ap = _Parser(prog=prog, description=description)
     add = ap.add_argument
-    add("task", help=f"task to learn, one of: {', '.join(TASKS)}")
+    ap.task_action = add("task", help="task to learn (a name of cia_jax.tasks.TASKS)")
     add(
         "--workdir",
         type=Path,
@@ -253,7 +272,7 @@ def parser(
         "--trials",
         type=int,
         default=None,
-        help=f"trials: evaluation trials (default {d.trials}; --quick {get_config('grasp', True).trials})",
+        help=f"trials: evaluation trials (default {d.trials}; --quick {_config('grasp', True).trials})",
     )
     add(
         "--population",
@@ -291,6 +310,8 @@ def parser(
 def from_flags(args: argparse.Namespace) -> RunConfig:
     """The config the flags of `parser` name: `get_config(task, quick)` with every flag given
     applied; `ConfigError` (one line, naming the flag) for a bad value."""
+    from cia_jax.tasks import TASKS
+
     if args.task not in TASKS:
         raise ConfigError(f"unknown task '{args.task}'; valid tasks: {', '.join(TASKS)}")
     cfg = get_config(args.task, args.quick)
@@ -342,7 +363,6 @@ __all__ = [
     "from_flags",
     "parse_stages",
     "STAGES",
-    "TASKS",
     "REWARDS",
     "HARDWARE",
     "ROLLOUTS",

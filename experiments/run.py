@@ -25,12 +25,17 @@ from experiments.workdir import WorkdirError, lock, open_run  # noqa: E402
 
 def main(argv: list[str] | None = None) -> int:
     args = configs.parser(description=__doc__.splitlines()[0]).parse_args(argv)
+    workdir = args.workdir or Path("runs") / args.task
+    try:  # a held workdir is refused before anything slow (the task registry imports JAX)
+        if workdir.exists():
+            lock(workdir)
+    except WorkdirError as e:
+        return _error(e)
     try:
         config, stages = configs.from_flags(args), configs.parse_stages(args.stages)
     except configs.ConfigError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
-    workdir = args.workdir or Path("runs") / config.task
     return run(
         config, workdir, stages, data=args.data, force_new=args.force_new, video=not args.no_video
     )
