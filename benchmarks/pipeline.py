@@ -81,8 +81,8 @@ def bare_mj_step_rate(task: str, steps: int, substeps: int, batch: int = 4) -> d
     its scripted reference on `batch` layouts (no controller, observer or Python in the loop
     beyond the `mj_step` call itself)."""
     import jax
-    import mujoco
 
+    from benchmarks.rollouts import replay_mj_step
     from cia_jax.sim import reference, rollout, scenes
 
     keys = jax.random.split(jax.random.PRNGKey(0), batch)
@@ -94,15 +94,7 @@ def bare_mj_step_rate(task: str, steps: int, substeps: int, batch: int = 4) -> d
         rollout.laid_out_mj_model(task, jax.tree_util.tree_map(lambda x, i=i: x[i], lays))
         for i in range(batch)
     ]
-    t0 = time.perf_counter()
-    for b, mj in enumerate(models):
-        d = mujoco.MjData(mj)
-        d.qpos[:], d.ctrl[:] = qpos0[b], ctrl0[b]
-        mujoco.mj_forward(mj, d)
-        for c in ctrl[b]:
-            d.ctrl[:] = c
-            mujoco.mj_step(mj, d)
-    sec = time.perf_counter() - t0
+    sec = replay_mj_step(models, qpos0, ctrl0, ctrl)
     n = batch * steps * substeps
     return {"steps": n, "seconds": sec, "steps_per_s": n / sec}
 

@@ -77,6 +77,21 @@ def bench_mjx(batch: int, steps: int, substeps: int, repeats: int, impl: str = "
     )
 
 
+def replay_mj_step(models, qpos0, ctrl0, ctrl) -> float:
+    """Seconds of a bare single-thread `mj_step` replay of controls `ctrl [B, n, nu]` from
+    `qpos0 [B, nq]` / `ctrl0 [B, nu]` on `models[b]` (the physics floor: nothing but the
+    `mj_step` call in the loop)."""
+    t0 = time.perf_counter()
+    for b, mj in enumerate(models):
+        d = mujoco.MjData(mj)
+        d.qpos[:], d.ctrl[:] = qpos0[b], ctrl0[b]
+        mujoco.mj_forward(mj, d)
+        for c in ctrl[b]:
+            d.ctrl[:] = c
+            mujoco.mj_step(mj, d)
+    return time.perf_counter() - t0
+
+
 def bench_c(batch: int, steps: int, substeps: int) -> list[dict]:
     """MuJoCo C: batched full rollouts (`make_batched_rollout_c`: jitted controls, threaded
     `mujoco.rollout`, jitted observer) and a bare single-thread `mj_step` replay of the same
@@ -94,15 +109,7 @@ def bench_c(batch: int, steps: int, substeps: int) -> list[dict]:
         for i in range(batch)
     ]
     n = batch * steps * substeps
-    t0 = time.perf_counter()
-    for b, mj in enumerate(models):
-        d = mujoco.MjData(mj)
-        d.qpos[:], d.ctrl[:] = qpos0[b], ctrl0[b]
-        mujoco.mj_forward(mj, d)
-        for c in ctrl[b]:
-            d.ctrl[:] = c
-            mujoco.mj_step(mj, d)
-    bare_s = time.perf_counter() - t0
+    bare_s = replay_mj_step(models, qpos0, ctrl0, ctrl)
     row = dict(batch=batch, rows=steps, substeps=substeps, physics_steps=n, compile_s=0.0)
     return [
         dict(
