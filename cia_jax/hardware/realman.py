@@ -136,10 +136,9 @@ def resample(traj: np.ndarray, src_dt: float, dst_dt: float) -> np.ndarray:
     w = (t - i)[:, None]
     out = np.empty((t.shape[0], 7))
     out[:, :3] = (1 - w) * traj[i, :3] + w * traj[i + 1, :3]
-    for n, (a, c, s) in enumerate(zip(traj[i, 3:6], traj[i + 1, 3:6], w[:, 0], strict=True)):
-        ra = _aa_to_mat(a)
-        rel = _mat_to_aa(ra.T @ _aa_to_mat(c))
-        out[n, 3:6] = _mat_to_aa(ra @ _aa_to_mat(s * rel))
+    ra = _aa_to_mat(traj[i, 3:6])  # every frame at once: [N, 3, 3] (a loop over frames
+    rel = _mat_to_aa(np.swapaxes(ra, -1, -2) @ _aa_to_mat(traj[i + 1, 3:6]))  # cost 0.1 s)
+    out[:, 3:6] = _mat_to_aa(ra @ _aa_to_mat(w * rel))
     out[:, 6] = traj[np.round(t).astype(int), 6]
     return out
 
