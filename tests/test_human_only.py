@@ -41,6 +41,7 @@ def test_iaaformer_training_data_holds_no_robot_priors(tmp_path, monkeypatch):
         (rollout, "make_batched_simulator"),
         (rollout, "rollout"),
         (sim_robot.SimRobot, "execute"),
+        (sim_robot.SimRobot, "execute_batch"),
     ):
         monkeypatch.setattr(mod, name, robot_side)
     with pytest.raises(_Stop):

@@ -147,8 +147,51 @@ class Adapter(Protocol):
     def __exit__(self, exc_type, exc, tb) -> None: ...
 
 
+@dataclasses.dataclass(frozen=True)
+class ExecutionRequest:
+    """One trajectory to execute (the arguments of `Adapter.execute`, as data)."""
+
+    traj: Any
+    layout: Any = None
+    confidence: float | None = None
+    start_q: Any = None
+    execution_id: str | None = None
+
+
+def execute_each(adapter, requests):
+    """Executes `requests` (`ExecutionRequest`s) one after another on `adapter`, yielding each
+    one's `Execution`, or the `SafetyError` (`ControllerFault` included) it was refused or
+    stopped with, before the next one starts: a caller that records each result as it comes
+    loses nothing when a later execution fails. `ControllerUnavailable` ends the iteration
+    (raised). What `AdapterBase.execute_batch` does unless an adapter can do better."""
+    for r in requests:
+        try:
+            yield adapter.execute(
+                r.traj,
+                layout=r.layout,
+                confidence=r.confidence,
+                start_q=r.start_q,
+                execution_id=r.execution_id,
+            )
+        except SafetyError as e:
+            yield e
+
+
+def execute_batch(adapter, requests):
+    """`adapter.execute_batch(requests)` where the adapter has one (the simulated robot runs
+    a batch in one threaded MuJoCo C call), else `execute_each` (a real arm, a test double)."""
+    batch = getattr(adapter, "execute_batch", None)
+    return batch(requests) if batch is not None else execute_each(adapter, requests)
+
+
 class AdapterBase:
-    """Context-manager plumbing shared by concrete adapters (`connect` on enter)."""
+    """Context-manager plumbing shared by concrete adapters (`connect` on enter), and
+    `execute_batch`: the requests one after another (`execute_each`)."""
+
+    def execute_batch(self, requests):
+        """Yields, per `ExecutionRequest`, its `Execution` or the `SafetyError` it raised, in
+        order (see `execute_each`)."""
+        return execute_each(self, requests)
 
     def __enter__(self):
         self.connect()

@@ -172,6 +172,8 @@ def start_branch(traj, dt: float, current=None) -> np.ndarray:
     return np.asarray(_start_branch(jnp.asarray(traj, jnp.float32), float(dt), first))
 
 
+_start_mismatch = jax.jit(control.start_mismatch)  # eagerly: ~40 ms of op-by-op dispatch
+
 # A carried start must be an IK solution of frame 0 to this tolerance (metres, radians): the
 # planner's start is exact to float32 (~1e-6), so anything looser is another trajectory's.
 START_POS_TOL = 1e-3
@@ -198,7 +200,7 @@ def resolve_start(traj, dt: float, start_q=None, current=None) -> tuple[np.ndarr
             f"start_q joint {j + 1} = {q[j] / DEG:.1f} deg outside the limit "
             f"{rm65.JOINT_LIMIT[j] / DEG:.0f} deg"
         )
-    pe, re = (float(x) for x in control.start_mismatch(jnp.asarray(q), jnp.asarray(traj[0])))
+    pe, re = (float(x) for x in _start_mismatch(jnp.asarray(q), jnp.asarray(traj[0])))
     if pe > START_POS_TOL or re > START_ROT_TOL:
         return q, (
             f"start_q is not an IK solution of frame 0: {pe * 1e3:.1f} mm, {re / DEG:.2f} deg off "

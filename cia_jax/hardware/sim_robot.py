@@ -1,6 +1,6 @@
 """`SimRobot`: the default adapter, a simulated RM65 standing in for the real arm.
 
-It executes a `[steps, 7]` trajectory in MuJoCo C (`cia_jax.sim.rollout.rollout_c`, the same
+It executes `[steps, 7]` trajectories in MuJoCo C (`cia_jax.sim.rollout.rollout_c_batch`, the same
 model and controller as the MJX rollouts) on a *perturbed* copy of the scene, so that what the
 host planned in MJX and what the "robot" does differ as they would on hardware:
 
@@ -34,14 +34,20 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from cia_jax.hardware.base import AdapterBase, Execution, SafetyError, SafetyReport
+from cia_jax.hardware.base import (
+    AdapterBase,
+    Execution,
+    ExecutionRequest,
+    SafetyError,
+    SafetyReport,
+)
 from cia_jax.hardware.realman import resample
 from cia_jax.hardware.safety import SafetyConfig, check_trajectory, resolve_start, well_formed
 from cia_jax.kinematics.rotations import unwrap_axis_angle
 from cia_jax.priors.format import Priors
 from cia_jax.sim import camera, control, randomize, scenes
 from cia_jax.sim import model as sim_model
-from cia_jax.sim.rollout import ik_seeds, rollout_c
+from cia_jax.sim.rollout import ik_seeds, rollout_c_batch
 
 DR_FIELDS = ("pair_friction", "dof_damping", "actuator_gainprm", "actuator_biasprm")
 
@@ -52,6 +58,31 @@ def _start_ik(traj: jax.Array, dt: float) -> jax.Array:
     no start comes with it: `rollout.initial_state`'s choice, the branch its controller follows
     the trajectory best."""
     return control.start_joints(traj, ik_seeds(), dt)
+
+
+@jax.jit
+def _recorded(priors: Priors, shift: jax.Array, scale: jax.Array) -> Priors:
+    """The recorded priors of a batch of executions `[B, T]`: keypoints and box through each
+    scene's camera calibration error (`shift [B, 2]`, `scale [B]`), rotations unwrapped in
+    time. One compiled call per batch shape (eagerly, the unwrap's scan compiled anew on every
+    call: 0.15 s an execution)."""
+
+    def one(p, sh, sc):
+        def cam(x):
+            return jnp.clip((x - 0.5) * sc + 0.5 + sh.astype(x.dtype), 0.0, 1.0)
+
+        box = cam(p.object_box.reshape(-1, 2, 2)).reshape(-1, 4)
+        return p.replace(
+            keypoints_2d=cam(p.keypoints_2d),
+            object_box=box,
+            wrist_rot=unwrap_axis_angle(p.wrist_rot),
+        )
+
+    return jax.vmap(one)(priors, shift, scale)
+
+
+def _layout_bytes(layout: scenes.Layout) -> bytes:
+    return b"".join(np.asarray(x).tobytes() for x in jax.tree.leaves(layout))
 
 
 def _id_int(execution_id: str) -> int:
@@ -98,6 +129,11 @@ class SimRobot(AdapterBase):
     def __post_init__(self):
         scenes.check_task(self.task)
         self.safety = SafetyConfig(dt=self.stream_period_s)
+        # Pure functions of their keys, memoised: the perturbed scene of a layout (every
+        # execution of a trial shares it) and the safety report of a (trajectory, start),
+        # which the host asks for when it selects candidates and again when it executes one.
+        self._scenes: dict = {}
+        self._reports: dict = {}
 
     def connect(self) -> None:
         scenes.mj_model(self.task)  # builds (and caches) the model
@@ -114,6 +150,15 @@ class SimRobot(AdapterBase):
 
     def _checked(self, traj, confidence, start_q) -> tuple[SafetyReport, np.ndarray | None]:
         traj = np.asarray(traj, np.float64)
+        sq = None if start_q is None else np.asarray(start_q, np.float32)
+        key = (traj.shape, traj.tobytes(), None if sq is None else sq.tobytes(), confidence)
+        if key not in self._reports:
+            if len(self._reports) >= 4096:  # bounded: a long run does not grow without end
+                self._reports.clear()
+            self._reports[key] = self._check(traj, confidence, start_q)
+        return self._reports[key]
+
+    def _check(self, traj, confidence, start_q) -> tuple[SafetyReport, np.ndarray | None]:
         if not well_formed(traj):  # names the problem
             return check_trajectory(traj, self.safety, confidence=confidence), None
         dt = self.substeps * sim_model.TIMESTEP
@@ -129,7 +174,16 @@ class SimRobot(AdapterBase):
         return report, np.asarray(q0, np.float32)
 
     def true_scene(self, layout: scenes.Layout):
-        """The perturbed scene: `(layout, mj_model, camera (shift [2], scale))`."""
+        """The perturbed scene: `(layout, mj_model, camera (shift [2], scale))`, built once per
+        layout (the model is only read by the rollouts)."""
+        k = _layout_bytes(layout)
+        if k not in self._scenes:
+            if len(self._scenes) >= 64:
+                self._scenes.clear()
+            self._scenes[k] = self._true_scene(layout)
+        return self._scenes[k]
+
+    def _true_scene(self, layout: scenes.Layout):
         key = _scene_key(layout, self.seed, SCENE)
         k_obj, k_dr, k_cam, k_sc = jax.random.split(key, 4)
         if not self.perturb:
@@ -162,49 +216,91 @@ class SimRobot(AdapterBase):
     ) -> Execution:
         """Validates, then executes `traj [steps, 7]` in the perturbed scene of `layout`, the
         arm starting at `start_q` (see `validate`); the actuation delay is drawn from
-        `(seed, layout, execution_id)` (required when perturbed)."""
-        if layout is None:
-            raise ValueError("SimRobot.execute: layout is required (the scene to simulate)")
-        if self.perturb and execution_id is None:
-            raise ValueError(
-                "SimRobot.execute: execution_id is required (it keys the actuation delay)"
-            )
-        report, q0 = self._checked(traj, confidence, start_q)
-        if not report.ok:
-            raise SafetyError(f"trajectory rejected before execution: {'; '.join(report.reasons)}")
+        `(seed, layout, execution_id)` (required when perturbed). A batch of one of
+        `execute_batch`."""
+        req = ExecutionRequest(traj, layout, confidence, start_q, execution_id)
+        (out,) = self.execute_batch([req])
+        if isinstance(out, SafetyError):
+            raise out
+        return out
+
+    def execute_batch(self, requests):
+        """Executes `ExecutionRequest`s together: each is validated, the accepted ones roll out
+        in one threaded MuJoCo C call (`rollout_c_batch`, each in its own perturbed scene with
+        its own delay), and the results come back in order: an `Execution`, or the
+        `SafetyError` a refused trajectory gets. Returns a list (an iterable, as
+        `AdapterBase.execute_batch`).
+
+        The jitted controller and observer run on each execution alone (`segments` of one):
+        XLA's vectorised code can round a row differently in batches of different sizes, and
+        an execution's result must not depend on what it was batched with (a resumed run
+        executes only what the log lacks; the trials advanced together batch other trials'
+        executions with it). Only the physics, where rows never interact, is batched."""
+        out: list = [None] * len(requests)
+        todo = []
+        for i, r in enumerate(requests):
+            if r.layout is None:
+                raise ValueError("SimRobot.execute: layout is required (the scene to simulate)")
+            if self.perturb and r.execution_id is None:
+                raise ValueError(
+                    "SimRobot.execute: execution_id is required (it keys the actuation delay)"
+                )
+            report, q0 = self._checked(r.traj, r.confidence, r.start_q)
+            if not report.ok:
+                out[i] = SafetyError(
+                    f"trajectory rejected before execution: {'; '.join(report.reasons)}"
+                )
+            else:
+                todo.append((i, r, q0))
+        if not todo:
+            return out
         t0 = time.time()
-        true, mj, (shift, scale) = self.true_scene(layout)
-        delay = 0
-        if self.perturb:
-            k = jax.random.fold_in(_scene_key(layout, self.seed, DELAY), _id_int(execution_id))
-            delay = int(jax.random.randint(k, (), 0, self.max_delay_steps + 1))
-        res = rollout_c(
+        scenes_, delays = [], []
+        for _, r, _ in todo:
+            scenes_.append(self.true_scene(r.layout))
+            delay = 0
+            if self.perturb:
+                k = jax.random.fold_in(
+                    _scene_key(r.layout, self.seed, DELAY), _id_int(r.execution_id)
+                )
+                delay = int(jax.random.randint(k, (), 0, self.max_delay_steps + 1))
+            delays.append(delay)
+        stack = lambda xs: jax.tree.map(lambda *x: jnp.stack(x), *xs)  # noqa: E731
+        res = rollout_c_batch(
             self.task,
-            true,
-            jnp.asarray(traj, jnp.float32),
+            stack([true for true, _, _ in scenes_]),
+            np.stack([np.asarray(r.traj, np.float32) for _, r, _ in todo]),
             self.substeps,
-            mj=mj,
-            ctrl_delay=delay,
-            q0=q0,
-            cam=camera.recording_camera(layout),
+            q0s=np.stack([q0 for _, _, q0 in todo]),
+            models=[mj for _, mj, _ in scenes_],
+            ctrl_delays=delays,
+            cams=stack([camera.recording_camera(r.layout) for _, r, _ in todo]),
+            segments=[1] * len(todo),
         )
-
-        def cam(x):
-            return jnp.clip((x - 0.5) * scale + 0.5 + jnp.asarray(shift, x.dtype), 0.0, 1.0)
-
-        box = cam(res.priors.object_box.reshape(-1, 2, 2)).reshape(-1, 4)
-        priors: Priors = res.priors.replace(
-            keypoints_2d=cam(res.priors.keypoints_2d),
-            object_box=box,
-            wrist_rot=unwrap_axis_angle(res.priors.wrist_rot),
-        )
-        info = {
-            "delay_steps": delay,
-            "seconds": time.time() - t0,
-            "final_progress": float(res.progress[-1]),
-            "max_track_err_rad": float(jnp.max(res.track_err)),
-        }
-        return Execution(priors=priors, success=bool(res.success), info=info)
+        shift = jnp.asarray(np.stack([sh for _, _, (sh, _) in scenes_]), jnp.float32)
+        scale = jnp.asarray([sc for _, _, (_, sc) in scenes_], jnp.float32)
+        priors = [
+            _recorded(
+                jax.tree.map(lambda x, b=b: x[b : b + 1], res.priors),
+                shift[b : b + 1],
+                scale[b : b + 1],
+            )
+            for b in range(len(todo))
+        ]
+        success, progress = np.asarray(res.success), np.asarray(res.progress)
+        track_err = np.asarray(res.track_err)
+        seconds = (time.time() - t0) / len(todo)
+        for b, (i, _, _) in enumerate(todo):
+            info = {
+                "delay_steps": delays[b],
+                "seconds": seconds,
+                "batch": len(todo),
+                "final_progress": float(progress[b, -1]),
+                "max_track_err_rad": float(track_err[b].max()),
+            }
+            row = jax.tree.map(lambda x: x[0], priors[b])
+            out[i] = Execution(priors=row, success=bool(success[b]), info=info)
+        return out
 
     def stop(self) -> None:  # nothing moves between calls
         return None
