@@ -1,4 +1,5 @@
 """Per-task configs (`get_config(task, quick)`), flax-examples style: one frozen, nested record.
+About 410 lines because every setting, its flag, its help text and its check live here once.
 
 `RunConfig` holds every setting of `python -m experiments.run TASK`, each under one name in one
 sub-config, with one default: `data`, `align`, `gan`, `sim`, `adapt` (the library's own
@@ -21,6 +22,8 @@ from cia_jax.adapt.config import REWARDS, AdaptConfig
 
 HARDWARE = ("sim", "realman", "dry-run")
 ROLLOUTS = ("auto", "mjx", "c")
+TOGETHER = ("auto", "on", "off")
+VIDEO_TRIALS = 3  # trials whose policy executions `experiments.run` renders by default
 CAMERA_KEYS = ("fx", "fy", "cx", "cy", "width", "height")
 
 
@@ -61,10 +64,19 @@ class SimConfig:
     # where TS-CEM rolls its candidates out: "mjx" (batched), "c" (MuJoCo C one by one) or
     # "auto" (MJX on a GPU, MuJoCo C on a CPU, where it is ~20x faster)
     rollouts: str = "auto"
+    # "on": every trial advances together, their populations rolled out in one batch and
+    # their executions sent to the simulated robot in one batch (same records as "off", the
+    # trials one after another); "auto": on with an accelerator and the simulated robot. A
+    # real arm always runs the trials one after another.
+    trials_together: str = "auto"
 
     def __post_init__(self):
         if self.rollouts not in ROLLOUTS:
             raise ConfigError(f"sim.rollouts '{self.rollouts}'; valid: {', '.join(ROLLOUTS)}")
+        if self.trials_together not in TOGETHER:
+            raise ConfigError(
+                f"sim.trials_together '{self.trials_together}'; valid: {', '.join(TOGETHER)}"
+            )
 
 
 @dataclasses.dataclass(frozen=True)
@@ -289,15 +301,29 @@ def parser(
         "(default auto: MJX on a GPU, MuJoCo C on a CPU, where it is ~20x faster)",
     )
     add(
+        "--trials-together",
+        choices=TOGETHER,
+        default=None,
+        help="sim.trials_together: advance every trial together, rolling out all populations "
+        "and executions in shared batches (same records as one after another; default auto: "
+        "on with an accelerator and the simulated robot)",
+    )
+    add(
         "--force-new",
         action="store_true",
         help="the workdir holds a run of another config: move it aside (WORKDIR.old-TIMESTAMP) and start "
         "afresh (without it such a workdir is refused)",
     )
     add(
+        "--videos",
+        default=str(VIDEO_TRIALS),
+        help=f"render the policy executions of the first N trials as videos (WORKDIR/videos/*.mp4; "
+        f"default {VIDEO_TRIALS}: about 2 s a video on a laptop CPU, three a trial), or 'all'",
+    )
+    add(
         "--no-video",
         action="store_true",
-        help="skip the execution videos (WORKDIR/videos/*.mp4; the report still is written)",
+        help="no execution videos (--videos 0; the report still is written)",
     )
     add(
         "--stages",
@@ -328,12 +354,28 @@ def from_flags(args: argparse.Namespace) -> RunConfig:
         "adapt.population": args.population,
         "adapt.reward": args.reward,
         "sim.rollouts": args.rollouts,
+        "sim.trials_together": args.trials_together,
         "hardware.kind": args.hardware,
         "hardware.ip": args.robot_ip,
         "hardware.port": args.robot_port,
         "hardware.camera": None if args.camera is None else load_camera(args.camera),
     }
     return replace(cfg, **{k: v for k, v in flags.items() if v is not None})
+
+
+def parse_videos(args: argparse.Namespace) -> int | None:
+    """`--videos` / `--no-video`: how many trials' policy executions to render (None: all)."""
+    if args.no_video:
+        return 0
+    if args.videos == "all":
+        return None
+    try:
+        n = int(args.videos)
+    except ValueError:
+        n = -1
+    if n < 0:
+        raise ConfigError(f"--videos must be a count >= 0 or 'all', got {args.videos!r}")
+    return n
 
 
 def parse_stages(text: str) -> set:

@@ -43,6 +43,17 @@ def rollouts_kind(cfg) -> str:
     return default_rollouts() if cfg.sim.rollouts == "auto" else cfg.sim.rollouts
 
 
+def trials_together(cfg) -> bool:
+    """Whether the trials advance together (`config.sim.trials_together`, "auto" resolved: on
+    with an accelerator and the simulated robot; never on a real arm)."""
+    mode = cfg.sim.trials_together
+    if cfg.hardware.kind != "sim":
+        return False
+    if mode == "auto":
+        return rollouts_kind(cfg) == "mjx" and jax.default_backend() != "cpu"
+    return mode == "on"
+
+
 def make_simulate(cfg) -> Callable:
     """`fn(layouts [B], trajs [B, steps, 7], starts [B, 6] | None) -> (Priors, success)`, the
     batched rollout `TrialRunner` ranks candidates with."""
@@ -52,8 +63,8 @@ def make_simulate(cfg) -> Callable:
         cfg.task, cfg.gan.traj_steps, cfg.sim.substeps, rollouts_kind(cfg)
     )
 
-    def simulate(layouts, trajs, starts=None):
-        res = batched(layouts, trajs, starts)
+    def simulate(layouts, trajs, starts=None, segments=None):
+        res = batched(layouts, trajs, starts, segments=segments)
         return res.priors, res.success
 
     return simulate
@@ -127,6 +138,17 @@ def run_trials(
         }
 
     with adapter:
+        if trials_together(cfg):
+            say(f"{label} {cfg.trials} trials advance together")
+            rows.extend(
+                runner.run_together([(t, novel_layout(cfg, t)) for t in range(cfg.trials)], key)
+            )
+            rates = {k: np.mean([r[k] for r in rows]) for k in runner.row_names()}
+            say(
+                f"{label} trials {cfg.trials}/{cfg.trials}: "
+                + ", ".join(f"{k} {v:.2f}" for k, v in rates.items())
+            )
+            return result()
         for trial in range(cfg.trials):
             rows.append(runner.run_trial(trial, novel_layout(cfg, trial), key))
             done = trial + 1
@@ -142,4 +164,11 @@ def run_trials(
     return result()
 
 
-__all__ = ["run_trials", "novel_layout", "plan_dt", "rollouts_kind", "make_simulate"]
+__all__ = [
+    "run_trials",
+    "novel_layout",
+    "plan_dt",
+    "rollouts_kind",
+    "trials_together",
+    "make_simulate",
+]

@@ -116,6 +116,56 @@ def evaluate(
     return Scored(gens, plans, starts, robot, success, score(robot, key))
 
 
+def evaluate_many(
+    task: str,
+    dt: float | None,
+    simulate: Callable,
+    score: Score,
+    gan: TrajGANParams,
+    layouts: list,
+    latents: list,
+    keys: list,
+) -> list[Scored]:
+    """`evaluate` of several populations (one per trial: `layouts[i]`, `latents[i] [B_i, 8]`,
+    `keys[i]`) with one simulator call over all of them, for the trials advanced together.
+
+    `simulate` must take `segments` (`make_batched_simulator`'s, or `TrialRunner`'s): every
+    jitted piece (the plans, the rollouts' controller and observer, the unwrap, the reward)
+    runs on each population alone, with the shapes `evaluate` gives it, and only the physics
+    runs on all rows at once, so each population's `Scored` equals, bit for bit, what
+    `evaluate` gives it alone (XLA's vectorised code can round a row differently in batches
+    of different sizes). A population of one is `evaluate` itself.
+    """
+    if not (len(layouts) == len(latents) == len(keys)) or not latents:
+        raise ValueError(
+            f"evaluate_many: {len(layouts)} layouts, {len(latents)} populations and "
+            f"{len(keys)} keys; give one of each per trial (at least one)"
+        )
+    for lat in latents:
+        shape = jnp.shape(lat)
+        if len(shape) != 2 or shape[0] < 1:
+            raise ValueError(f"evaluate: latents must be [B, latent_dim], got shape {list(shape)}")
+    planned = [candidate_plans(gan, lat, dt) for lat in latents]
+    sizes = [int(jnp.shape(lat)[0]) for lat in latents]
+    lays = jax.tree.map(
+        lambda *x: jnp.concatenate(x),
+        *[
+            jax.tree.map(lambda x, n=n: jnp.broadcast_to(x, (n, *jnp.shape(x))), lay)
+            for lay, n in zip(layouts, sizes, strict=True)
+        ],
+    )
+    plans = jnp.concatenate([p[1] for p in planned])
+    starts = None if planned[0][2] is None else jnp.concatenate([p[2] for p in planned])
+    robot, success = simulate(lays, robot_command(task, plans), starts, segments=sizes)
+    out, a = [], 0
+    for (gens, plan, start), n, key in zip(planned, sizes, keys, strict=True):
+        part = jax.tree.map(lambda x, a=a, n=n: x[a : a + n], robot)
+        part = unwrap_rotations(part)
+        out.append(Scored(gens, plan, start, part, success[a : a + n], score(part, key)))
+        a += n
+    return out
+
+
 evaluate_jit = jax.jit(evaluate, static_argnums=(0, 1, 2))
 """`evaluate` as one compiled program (`task`, `dt` and `simulate` static; `score` must be a
 pytree such as `AlignmentReward`, `simulate` traceable and hashable, e.g. `simulator`'s)."""
@@ -130,12 +180,12 @@ def simulator(task: str, substeps: int, rollouts: str = "auto") -> Simulate:
     equal arguments give the same function object (a stable static argument)."""
     scenes.check_task(task)
 
-    def simulate(layouts, commands, starts=None):
+    def simulate(layouts, commands, starts=None, segments=None):
         batched = make_batched_simulator(task, int(jnp.shape(commands)[1]), substeps, rollouts)
-        res = batched(layouts, commands, starts)
+        res = batched(layouts, commands, starts, segments=segments)
         return res.priors, res.success
 
     return simulate
 
 
-__all__ = ["Scored", "evaluate", "evaluate_jit", "simulator", "unwrap_rotations"]
+__all__ = ["Scored", "evaluate", "evaluate_many", "evaluate_jit", "simulator", "unwrap_rotations"]

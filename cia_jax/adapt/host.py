@@ -1,6 +1,7 @@
-"""The host loop of Algorithm 1's adaptation phase, for one trial (one novel scene).
-About 400 lines because a trial's phases (inversion, the no-iteration execution, the TS-CEM
-iterations, their resume from the execution log) are one sequence over one log.
+"""The host loop of Algorithm 1's adaptation phase, for one trial (one novel scene) or several.
+About 530 lines because a trial's phases (inversion, the no-iteration execution, the TS-CEM
+iterations, their resume from the execution log) are one sequence over one log, and the
+drivers that run it alone or in lock step with other trials stay beside it.
 
 1. Inversion: the scene's object position (the RGBD calibration's VE; in simulation the
    layout) becomes the contact target of the tool point (`synthetic.contact_tcp`), and GAN
@@ -29,11 +30,19 @@ Two choices the paper leaves open (both departures are recorded in the README):
   are comparable; the policy of an iteration is the best-rewarded execution so far, `G(v_init)`
   included.
 
-Every execution goes to the `ExecutionLog` before the next one starts; a resumed trial reads
-recorded executions back instead of executing them again. The candidate draws depend only on
-the seeds and on recorded rewards, and the adapter's own draws (the simulated robot's actuation
-delay) on the execution's id, which `execute` passes along, so a resumed trial replays the same
-plan and the same executions. A controller fault mid-execution (the adapter stopped the arm) is
+A trial is a generator (`TrialRunner.trial_steps`) that yields what it needs next: a
+population to roll out and score, or executions. `run_trial` answers it alone;
+`run_together` advances many trials in lock step and answers the requests of all of them at
+once (one simulator call for the populations, one adapter batch for the executions), with
+results equal bit for bit to the trials run alone (`tests/e2e/test_together.py`). The
+executions an iteration asks for go to the adapter as one batch (`hardware.base.execute_batch`:
+the simulated robot runs them in one threaded MuJoCo C call; a real arm one after another).
+
+Every execution goes to the `ExecutionLog` as its result comes (on a real arm, before the next
+one starts); a resumed trial reads recorded executions back instead of executing them again.
+The candidate draws depend only on the seeds and on recorded rewards, and the adapter's own
+draws (the simulated robot's actuation delay) on the execution's id, which `execute` passes
+along, so a resumed trial replays the same plan and the same executions. A controller fault mid-execution (the adapter stopped the arm) is
 recorded as a failed execution with its reason (`rejected`, `fault: true`); a controller that
 cannot be reached raises `ControllerUnavailable` out of the trial, recording nothing. A trial
 whose last policy is recorded is finished: its row is read from the log without simulating
@@ -53,12 +62,12 @@ import numpy as np
 from cia_jax import fault
 from cia_jax.adapt.candidates import candidate_plans
 from cia_jax.adapt.config import AdaptConfig
-from cia_jax.adapt.evaluate import evaluate, unwrap_rotations
+from cia_jax.adapt.evaluate import evaluate, evaluate_many, unwrap_rotations
 from cia_jax.adapt.log import ExecutionLog
 from cia_jax.adapt.reward import AlignmentReward
 from cia_jax.adapt.tscem import TSCEM
 from cia_jax.align.model import IAAConfig
-from cia_jax.hardware.base import ControllerFault, SafetyError
+from cia_jax.hardware.base import ControllerFault, ExecutionRequest, SafetyError, execute_batch
 from cia_jax.priors.format import Priors, pad_batch
 from cia_jax.tasks import robot_command
 from cia_jax.trajgan import inversion
@@ -80,6 +89,34 @@ def _priors_to_record(p: Priors) -> dict:
     keys = ("wrist_pos", "wrist_rot", "keypoints_2d", "contact", "object_box")
     m = np.asarray(p.mask)
     return {k: np.asarray(getattr(p, k))[m].round(5) for k in keys}
+
+
+@dataclasses.dataclass(frozen=True)
+class _Item:
+    """One execution a trial asks for: its log id and kind, the plan, where, the reward's key,
+    the record's extra fields and the plan's carried start joints (or None)."""
+
+    rec_id: str
+    kind: str
+    traj: np.ndarray
+    layout: object
+    key: jax.Array
+    extra: dict
+    start_q: np.ndarray | None = None
+
+
+@dataclasses.dataclass(frozen=True)
+class _Evaluate:
+    """A trial's population to roll out and score in its scene (`TrialRunner.evaluate`)."""
+
+    latents: jax.Array
+    layout: object
+    key: jax.Array
+
+
+# An adapter's timing and batching figures: left out of the record so that the records of one
+# execution are equal however it was batched.
+_VARYING_INFO = ("seconds", "batch")
 
 
 class TrialRunner:
@@ -176,41 +213,68 @@ class TrialRunner:
     ) -> dict:
         """Executes (or reads back) one trajectory, the arm starting at `start_q [6]` (the
         plan's carried start; None: the adapter's own start branch); returns its log record."""
-        rec = self.log.get(rec_id)
-        if rec is not None:
-            return rec
-        t0 = time.time()
-        record = {"id": rec_id, "kind": kind, "trajectory": np.asarray(traj).round(5), **extra}
+        return self.execute_many([_Item(rec_id, kind, traj, layout, key, extra, start_q)])[0]
+
+    def execute_many(self, items: list[_Item]) -> list[dict]:
+        """The log records of `items`, in order: recorded ones read back, the others executed
+        on the adapter together (`hardware.base.execute_batch`: one threaded MuJoCo C batch on
+        the simulated robot, one after another on a real arm) and each appended to the log as
+        its result comes, before the next result is read."""
+        records: list = [self.log.get(it.rec_id) for it in items]
+        todo = [n for n, rec in enumerate(records) if rec is None]
+        if not todo:
+            return records
+        reqs = [
+            ExecutionRequest(
+                robot_command(self.task, np.asarray(items[n].traj)),
+                layout=items[n].layout,
+                start_q=None
+                if items[n].start_q is None
+                else np.asarray(items[n].start_q, np.float32),
+                execution_id=items[n].rec_id,
+            )
+            for n in todo
+        ]
+        t_prev = time.time()
+        results = execute_batch(self.adapter, reqs)  # a list, or a generator (one at a time)
+        share = (time.time() - t_prev) / len(reqs) if isinstance(results, list) else None
+        for n, result in zip(todo, results, strict=True):
+            now = time.time()
+            seconds, t_prev = (share if share is not None else now - t_prev), now
+            records[n] = self._record(items[n], result, seconds)
+        return records
+
+    def _record(self, it: _Item, result, seconds: float) -> dict:
+        """Logs one execution's result (an `Execution` or the `SafetyError` it raised)."""
+        record = {"id": it.rec_id, "kind": it.kind, "trajectory": np.asarray(it.traj).round(5)}
+        record.update(it.extra)
         if "generated" in record:
             record["generated"] = np.asarray(record["generated"]).round(5)
-        if start_q is not None:
-            start_q = np.asarray(start_q, np.float32)
-            record["start_q"] = start_q.round(6)
-        try:
-            ex = self.adapter.execute(
-                robot_command(self.task, np.asarray(traj)),
-                layout=layout,
-                start_q=start_q,
-                execution_id=rec_id,
-            )
-        except SafetyError as e:  # refused before motion, or a controller fault (arm stopped)
-            record.update(
-                rejected=str(e), reward=None, success=False, priors=None, seconds=time.time() - t0
-            )
-            if isinstance(e, ControllerFault):
+        if it.start_q is not None:
+            record["start_q"] = np.asarray(it.start_q, np.float32).round(6)
+        if isinstance(result, SafetyError):  # refused before motion, or a controller fault
+            record.update(rejected=str(result), reward=None, success=False, priors=None)
+            record["seconds"] = seconds
+            if isinstance(result, ControllerFault):
                 record["fault"] = True
-                self.progress(f"  execution {rec_id}: controller fault, recorded as failed: {e}")
+                self.progress(
+                    f"  execution {it.rec_id}: controller fault, recorded as failed: {result}"
+                )
             fault.point("execution")
             return self.log.append(record)
-        robot = pad_batch([ex.priors])
-        reward = float(self.fitness(robot, key)[0])
+        robot = pad_batch([result.priors])
+        reward = float(self.fitness(robot, it.key)[0])
         record.update(
             rejected=None,
             reward=reward,
-            success=bool(ex.success) if ex.success is not None else None,
-            priors=_priors_to_record(ex.priors),
-            seconds=time.time() - t0,
-            info={k: v for k, v in ex.info.items() if isinstance(v, int | float | str | bool)},
+            success=bool(result.success) if result.success is not None else None,
+            priors=_priors_to_record(result.priors),
+            seconds=seconds,
+            info={
+                k: v
+                for k, v in result.info.items()
+                if isinstance(v, int | float | str | bool) and k not in _VARYING_INFO
+            },
         )
         fault.point("execution")
         return self.log.append(record)
@@ -218,6 +282,70 @@ class TrialRunner:
     # -- one trial -------------------------------------------------------------------------
     def run_trial(self, trial: int, layout, key: jax.Array) -> dict:
         """Adapts to one scene; returns `{"confidence", "no_iteration", "iteration_1", ...}`."""
+        return self.run_together([(trial, layout)], key)[0]
+
+    def run_together(self, trials: list[tuple[int, object]], key: jax.Array) -> list[dict]:
+        """Adapts to several scenes `[(trial, layout)]` at once; returns their rows in order.
+
+        Each trial is the same sequence (`trial_steps`); they advance in lock step, and at
+        every step the populations of all trials waiting on a rollout are scored in one
+        simulator call (`evaluate_many`) and the executions of all trials waiting on the robot
+        go to the adapter in one batch (`execute_many`). Every population and every
+        execution gets exactly what it gets when its trial runs alone, so the rows and the
+        execution records are those of the trials run one after another (only the log's
+        order and the timings differ); a resumed run reads the recorded executions back as
+        the sequential loop does. One trial is the sequential loop.
+        """
+        steps = [self.trial_steps(t, lay, key) for t, lay in trials]
+        rows: list = [None] * len(steps)
+        pending = {}
+        for n, g in enumerate(steps):
+            self._advance(n, g, None, pending, rows)
+        while pending:
+            evals = [n for n, r in pending.items() if isinstance(r, _Evaluate)]
+            execs = [n for n, r in pending.items() if isinstance(r, list)]
+            answers = {}
+            if evals:
+                scored = self.evaluate_many([pending[n] for n in evals])
+                answers.update(zip(evals, scored, strict=True))
+            if execs:
+                flat = [it for n in execs for it in pending[n]]
+                recs = iter(self.execute_many(flat))
+                answers.update({n: [next(recs) for _ in pending[n]] for n in execs})
+            for n in sorted(answers):
+                del pending[n]
+                self._advance(n, steps[n], answers[n], pending, rows)
+        return rows
+
+    @staticmethod
+    def _advance(n: int, gen, answer, pending: dict, rows: list) -> None:
+        """Sends `answer` to trial `n`'s sequence; records its next request or its row."""
+        try:
+            pending[n] = gen.send(answer)
+        except StopIteration as done:
+            rows[n] = done.value
+
+    def evaluate_many(self, reqs: list[_Evaluate]) -> list:
+        """`evaluate` of each request; several in one simulator call (`evaluate_many`)."""
+        if len(reqs) == 1:
+            r = reqs[0]
+            return [self.evaluate(r.latents, r.layout, r.key)]
+        gan = self.learned.gan_params
+        return evaluate_many(
+            self.task,
+            self.plan_dt,
+            self.simulate,
+            self.score,
+            gan,
+            [r.layout for r in reqs],
+            [r.latents for r in reqs],
+            [r.key for r in reqs],
+        )
+
+    def trial_steps(self, trial: int, layout, key: jax.Array):
+        """One trial as a generator: it yields an `_Evaluate` (answered with the population's
+        `Scored`) or a list of `_Item`s to execute (answered with their log records), and
+        returns the trial's row (`run_trial`, `run_together` drive it)."""
         cfg, lr = self.cfg, self.learned
         k_inv, k_cem = jax.random.split(jax.random.fold_in(key, trial))
         target = jnp.asarray(self.contact_target(layout))[None]
@@ -248,15 +376,17 @@ class TrialRunner:
         # execution and every simulated candidate of this trial, so rewards of different
         # iterations (and of G(v_init)) are comparable and "best so far" means something.
         k_rew = jax.random.fold_in(k_cem, 0)
-        rec = self.execute(
-            f"t{trial:03d}/init",
-            "policy",
-            plan0,
-            layout,
-            k_rew,
-            {"trial": trial, "iteration": 0, **self._generated(gen0)},
-            start0,
-        )
+        (rec,) = yield [
+            _Item(
+                f"t{trial:03d}/init",
+                "policy",
+                plan0,
+                layout,
+                k_rew,
+                {"trial": trial, "iteration": 0, **self._generated(gen0)},
+                start0,
+            )
+        ]
         out["no_iteration"] = bool(rec["success"])
         state = self.strategy.init(lr.directions, v_init)
         if rec["reward"] is not None:  # G(v_init) (beta = 0) is the best so far until beaten
@@ -278,17 +408,16 @@ class TrialRunner:
             k_it = jax.random.fold_in(k_cem, it)
             k_ask = jax.random.fold_in(k_it, 1)
             latents, kk, beta, state = self.strategy.ask(state, k_ask)
-            scored = self.evaluate(latents, layout, k_rew)
+            scored = yield _Evaluate(latents, layout, k_rew)
             gens, trajs, starts = scored.generated, scored.plans, scored.starts
             sim_fit, sim_success = np.asarray(scored.fitness), np.asarray(scored.success)
             ranked = np.argsort(-np.nan_to_num(sim_fit, nan=-np.inf))
             fault.point("tscem")
             order = self.select_safe(trial, it, ranked, trajs, starts)
-            fits = []
             if not order:  # nothing safe to try: keep the distribution, policy = best so far
                 self.progress(f"  trial {trial} iter {it}: no candidate passed the safety checks")
-            for j, c in enumerate(order):
-                r = self.execute(
+            recs = yield [
+                _Item(
                     f"t{trial:03d}/i{it}/e{j:03d}",
                     "candidate",
                     np.asarray(trajs[c]),
@@ -305,6 +434,10 @@ class TrialRunner:
                     },
                     _row(starts, c),
                 )
+                for j, c in enumerate(order)
+            ]
+            fits = []
+            for c, r in zip(order, recs, strict=True):
                 fits.append(-np.inf if r["reward"] is None else r["reward"])
                 if fits[-1] > best_ex["reward"]:
                     best_ex = {
@@ -331,21 +464,23 @@ class TrialRunner:
                 best_ex["gen"],
                 best_ex["traj"],
             )
-            rec = self.execute(
-                f"t{trial:03d}/i{it}/policy",
-                "policy",
-                trajp,
-                layout,
-                k_rew,
-                {
-                    "trial": trial,
-                    "iteration": it,
-                    "k": k_pol,
-                    "beta": b_pol,
-                    **self._generated(genp),
-                },
-                best_ex["start"],
-            )
+            (rec,) = yield [
+                _Item(
+                    f"t{trial:03d}/i{it}/policy",
+                    "policy",
+                    trajp,
+                    layout,
+                    k_rew,
+                    {
+                        "trial": trial,
+                        "iteration": it,
+                        "k": k_pol,
+                        "beta": b_pol,
+                        **self._generated(genp),
+                    },
+                    best_ex["start"],
+                )
+            ]
             out[f"iteration_{it}"] = bool(rec["success"])
             out[f"executed_{it}"] = len(order)
             best = max(fits) if fits else float("nan")

@@ -1,5 +1,5 @@
 """Batched rollouts of Cartesian trajectories in MJX, robot-side priors, and the MuJoCo C twin.
-About 500 lines because the MJX rollout and its MuJoCo C twin share one observer and one
+About 580 lines because the MJX rollout and its MuJoCo C twin share one observer and one
 control step and stay side by side, so that a change to one is made to the other.
 
 `make_rollout(task, steps, substeps)` returns a cached jitted `fn(layout, traj) -> RolloutResult`
@@ -364,6 +364,7 @@ def rollout_c_batch(
     ctrl_delays=None,
     on_period=None,
     cams: PinholeCamera | None = None,
+    segments: list[int] | None = None,
 ) -> RolloutResult:
     """`B` rollouts on MuJoCo C (float64 physics, float32 controller and observer).
 
@@ -381,15 +382,29 @@ def rollout_c_batch(
         control period of rollout `b` (rendering); the state is restored from the rollout.
       cams: optional `PinholeCamera` with a leading `[B]` filming each rollout (else each
         layout's `camera.recording_camera`).
+      segments: optional row counts (summing to `B`): the jitted controller and observer run
+        on each segment alone, the physics on all `B` rows in one threaded call. XLA's
+        vectorised code can round a row differently in batches of different sizes, so a
+        batch assembled from several callers' requests (the trials advanced together) gives
+        each row bit for bit what that caller's own batch gives when `segments` are the
+        callers' batch sizes. None: one segment.
 
     Returns:
       `RolloutResult` with a leading `[B]`, as `make_batched_rollout` gives.
     """
     trajs = np.asarray(trajs, np.float32)
     n, steps = trajs.shape[0], trajs.shape[1]
+    cuts = _cuts(n, segments)
     layouts = jax.tree_util.tree_map(jnp.asarray, layouts)
     q0_in = None if q0s is None else jnp.asarray(q0s, jnp.float32)
-    qpos0, q_cmd, ctrl0, ctrl = _c_controls(task, substeps)(layouts, jnp.asarray(trajs), q0_in)
+    controls = _c_controls(task, substeps)
+    parts = [
+        controls(
+            _rows(layouts, a, b), jnp.asarray(trajs[a:b]), None if q0_in is None else q0_in[a:b]
+        )
+        for a, b in cuts
+    ]
+    qpos0, q_cmd, ctrl0, ctrl = (_cat([p[i] for p in parts]) for i in range(4))
     qpos0, ctrl0, ctrl = (np.asarray(x, np.float64) for x in (qpos0, ctrl0, ctrl))
     host = jax.tree_util.tree_map(np.asarray, layouts)
     items = [jax.tree_util.tree_map(lambda x, b=b: x[b], host) for b in range(n)]
@@ -440,7 +455,35 @@ def rollout_c_batch(
     if cams is None:
         cams = jax.vmap(camera.recording_camera)(layouts)
     qpos0 = jnp.asarray(qpos0, jnp.float32)
-    return _c_observe(task, substeps)(gs, layouts, stacked, qpos0, q_cmd, cams)
+    obs = _c_observe(task, substeps)
+    return jax.tree_util.tree_map(
+        lambda *x: _cat(x),
+        *[
+            obs(*(_rows(x, a, b) for x in (gs, layouts, stacked, qpos0, q_cmd, cams)))
+            for a, b in cuts
+        ],
+    )
+
+
+def _cuts(n: int, segments: list[int] | None) -> list[tuple[int, int]]:
+    """`[(start, end)]` row ranges of `segments` (row counts summing to `n`; None: one)."""
+    if segments is None:
+        return [(0, n)]
+    sizes = [int(k) for k in segments]
+    if sum(sizes) != n or min(sizes, default=1) < 1:
+        raise ValueError(f"segments {sizes} must be positive row counts summing to the batch {n}")
+    ends = np.cumsum(sizes)
+    return list(zip((ends - sizes).tolist(), ends.tolist(), strict=True))
+
+
+def _rows(tree, a: int, b: int):
+    """Rows `a:b` of every leaf of `tree` (no copy when that is all of them)."""
+    return jax.tree_util.tree_map(lambda x: x[a:b], tree)
+
+
+def _cat(xs):
+    """Concatenates along the batch axis (the one part as it is)."""
+    return xs[0] if len(xs) == 1 else jnp.concatenate(xs)
 
 
 def rollout_c(
@@ -492,14 +535,14 @@ def make_batched_rollout_c(task: str, steps: int, substeps: int):
     """
     scenes.check_task(task)
 
-    def batched(layouts, trajs, q0s=None, cams=None):
+    def batched(layouts, trajs, q0s=None, cams=None, segments=None):
         trajs = np.asarray(trajs, np.float32)
         if trajs.ndim != 3 or trajs.shape[1:] != (steps, 7):
             raise ValueError(
                 f"make_batched_rollout_c({task!r}, {steps}, {substeps}): trajs must be "
                 f"[B, {steps}, 7], got {list(trajs.shape)}"
             )
-        return rollout_c_batch(task, layouts, trajs, substeps, q0s, cams=cams)
+        return rollout_c_batch(task, layouts, trajs, substeps, q0s, cams=cams, segments=segments)
 
     return batched
 
@@ -510,11 +553,29 @@ def default_rollouts() -> str:
 
 
 def make_batched_simulator(task: str, steps: int, substeps: int, rollouts: str = "auto"):
-    """The host's batched rollout: `"mjx"` (`make_batched_rollout`), `"c"`
-    (`make_batched_rollout_c`) or `"auto"` (`default_rollouts()`)."""
+    """The host's batched rollout `fn(layouts [B], trajs [B, steps, 7], q0s [B, 6] | None,
+    cams [B] | None, segments=None) -> RolloutResult [B]`: `"mjx"` (`make_batched_rollout`),
+    `"c"` (`make_batched_rollout_c`) or `"auto"` (`default_rollouts()`). `segments` (row
+    counts summing to `B`) runs each segment as its own batch where batch sizes change the
+    rounding (every jitted piece; see `rollout_c_batch`); None runs one batch."""
     kind = default_rollouts() if rollouts == "auto" else rollouts
     if kind == "mjx":
-        return make_batched_rollout(task, steps, substeps)
+        mjx_batch = make_batched_rollout(task, steps, substeps)
+
+        def batched(layouts, trajs, q0s=None, cams=None, segments=None):
+            n = int(np.shape(trajs)[0])
+            parts = [
+                mjx_batch(
+                    _rows(layouts, a, b),
+                    trajs[a:b],
+                    None if q0s is None else q0s[a:b],
+                    None if cams is None else _rows(cams, a, b),
+                )
+                for a, b in _cuts(n, segments)
+            ]
+            return jax.tree_util.tree_map(lambda *x: _cat(x), *parts)
+
+        return batched
     if kind == "c":
         return make_batched_rollout_c(task, steps, substeps)
     raise ValueError(f"rollouts must be 'auto', 'mjx' or 'c', got {rollouts!r}")
