@@ -14,7 +14,8 @@ task's laid-out model with the controls of its scripted reference (`bare_mj_step
 is printed for the run just made. MJX rollouts (`--rollouts mjx`) are not counted (the floor
 then reads 0 steps).
 
-    python -m benchmarks.pipeline TASK [--quick] [--trials N] [--no-video] [--workdir W] [--out DIR]
+    python -m benchmarks.pipeline TASK [--quick] [--trials N] [--videos N | --no-video]
+        [--trials-together auto|on|off] [--workdir W] [--out DIR]
 
 Writes `benchmarks/results/pipeline_TASK[_quick].json` (or `--out`) and prints a Markdown table.
 """
@@ -99,8 +100,9 @@ def bare_mj_step_rate(task: str, steps: int, substeps: int, batch: int = 4) -> d
     return {"steps": n, "seconds": sec, "steps_per_s": n / sec}
 
 
-def run(config, workdir: Path, video: bool = True) -> dict:
-    """Runs `config` in `workdir` (which must not hold another run) and returns the record."""
+def run(config, workdir: Path, video: int | None = 3) -> dict:
+    """Runs `config` in `workdir` (which must not hold another run) and returns the record
+    (`video`: trials whose policies are rendered, as `experiments.run --videos`)."""
     from experiments import run as run_cli
 
     with PhysicsCounter() as counter:
@@ -166,6 +168,8 @@ def main(argv=None) -> int:
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--trials", type=int, default=None)
     ap.add_argument("--no-video", action="store_true")
+    ap.add_argument("--videos", default=None, help="as experiments.run (default 3)")
+    ap.add_argument("--trials-together", choices=("auto", "on", "off"), default=None)
     ap.add_argument("--workdir", type=Path, default=None, help="default: a fresh temporary folder")
     ap.add_argument("--out", default=None)
     args = ap.parse_args(argv)
@@ -174,8 +178,13 @@ def main(argv=None) -> int:
     cfg = configs.get_config(args.task, args.quick)
     if args.trials is not None:
         cfg = dataclasses.replace(cfg, trials=args.trials)
+    if args.trials_together is not None:
+        cfg = configs.replace(cfg, **{"sim.trials_together": args.trials_together})
+    if args.videos is None:
+        args.videos = str(configs.VIDEO_TRIALS)
+    videos = configs.parse_videos(args)
     workdir = args.workdir or Path(tempfile.mkdtemp(prefix=f"pipeline_{args.task}_")) / "run"
-    rec = run(cfg, workdir, video=not args.no_video)
+    rec = run(cfg, workdir, video=videos)
     rec["command"] = "python -m benchmarks.pipeline " + " ".join(
         sys.argv[1:] if argv is None else argv
     )

@@ -253,9 +253,12 @@ def write_results(cfg, workdir: Path, adapt: dict, times: dict, complete: bool =
     return out
 
 
-def run(cfg, priors: list, workdir: Path, stages: set, t_start: float, video: bool = True) -> int:
+def run(
+    cfg, priors: list, workdir: Path, stages: set, t_start: float, video: bool | int | None = True
+) -> int:
     """Runs the requested stages of `cfg` on `priors`; returns the process exit code. `video`:
-    render the execution videos after the adapt stage."""
+    after the adapt stage, render the policy executions of the first `video` trials (None or
+    True: every trial; 0 or False: none)."""
     times = {"priors_s": time.time() - t_start}
     priors_stage(cfg, priors, workdir)
     if "learn" not in stages and "adapt" not in stages:
@@ -270,11 +273,12 @@ def run(cfg, priors: list, workdir: Path, stages: set, t_start: float, video: bo
 
         adapt = adapt_stage(cfg, learned, workdir, on_trial=partial)
         times["adapt_s"] = adapt["adapt_s"]
-        if video:
+        n_video = cfg.trials if video is None or video is True else int(video)
+        if n_video:
             from experiments import video as video_mod
 
             times["video_s"] = video_mod.write_videos(
-                cfg, workdir, learned, priors, cfg.hardware.kind, _say
+                cfg, workdir, learned, priors, cfg.hardware.kind, _say, trials=n_video
             )
         times["total_s"] = time.time() - t_start
         res = write_results(cfg, workdir, adapt, times)

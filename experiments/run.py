@@ -33,12 +33,11 @@ def main(argv: list[str] | None = None) -> int:
         return _error(e)
     try:
         config, stages = configs.from_flags(args), configs.parse_stages(args.stages)
+        videos = configs.parse_videos(args)
     except configs.ConfigError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
-    return run(
-        config, workdir, stages, data=args.data, force_new=args.force_new, video=not args.no_video
-    )
+    return run(config, workdir, stages, data=args.data, force_new=args.force_new, video=videos)
 
 
 def run(
@@ -47,10 +46,11 @@ def run(
     stages=configs.STAGES,
     data: Path | None = None,
     force_new: bool = False,
-    video: bool = True,
+    video: bool | int | None = configs.VIDEO_TRIALS,
 ) -> int:
     """The stages of `config` in `workdir`; the exit code (2 with one `error:` line on bad input,
-    a held or foreign workdir, an unreachable arm or a full disk)."""
+    a held or foreign workdir, an unreachable arm or a full disk). `video`: how many trials'
+    policy executions to render (None or True: all; 0 or False: none)."""
     say = lambda m: print(m, flush=True)  # noqa: E731
     stored = configs.to_dict(config)
     try:  # before the slow imports: a held or foreign workdir is refused at once; priors

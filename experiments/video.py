@@ -2,9 +2,10 @@
 the human demonstration the reward aligns it with (about 400 lines because the replay, the
 side-by-side render and the index with its replay checks are one pass over the log).
 
-`experiments.run` calls `write_videos` after adaptation (unless `--no-video`); it writes
-`WORKDIR/videos/trialNNN_iterI.mp4` for each trial's `G(v_init)` execution (`iter0`, the "no
-iteration" row) and the policy of every TS-CEM iteration, and `WORKDIR/videos/index.json`.
+`experiments.run` calls `write_videos` after adaptation for the first `--videos N` trials
+(default 3, `all`, or none with `--no-video`; about 2 s a video on a laptop CPU); it writes
+`WORKDIR/videos/trialNNN_iterI.mp4` for each such trial's `G(v_init)` execution (`iter0`, the
+"no iteration" row) and the policy of every TS-CEM iteration, and `WORKDIR/videos/index.json`.
 
 - Replay. The execution log keeps the executed trajectory and the actuation delay, not the
   simulator states, so each one is run again on the same scene: `SimRobot.true_scene` of the
@@ -306,11 +307,18 @@ def video_name(trial: int, iteration: int) -> str:
 
 
 def write_videos(
-    cfg, workdir: Path, learned, humans: list, hardware: str = "sim", say=print, every: int = EVERY
+    cfg,
+    workdir: Path,
+    learned,
+    humans: list,
+    hardware: str = "sim",
+    say=print,
+    every: int = EVERY,
+    trials: int | None = None,
 ) -> float:
-    """Renders every logged policy execution of the run in `workdir` (see the module
-    docstring); returns the seconds spent. `humans` are the run's human demonstrations (the
-    priors `learned.z_human` embeds, unpadded)."""
+    """Renders the logged policy executions of the first `trials` trials (None: all) of the run
+    in `workdir` (see the module docstring); returns the seconds spent. `humans` are the run's
+    human demonstrations (the priors `learned.z_human` embeds, unpadded)."""
     from cia_jax import seeds
     from cia_jax.adapt.log import ExecutionLog
     from cia_jax.hardware.sim_robot import SimRobot
@@ -336,7 +344,7 @@ def write_videos(
     fps = 1.0 / (every * dt)
     entries, n_new, frames_new = [], 0, 0
     spent = dict.fromkeys(("scene", "replay_render", "align", "draw", "encode"), 0.0)
-    for trial in range(cfg.trials):
+    for trial in range(cfg.trials if trials is None else min(trials, cfg.trials)):
         recs = policy_records(log, cfg.adapt.iterations, trial)
         todo = [(i, r) for i, r in recs if video_name(trial, i) not in done and r.get("priors")]
         entries += [done[video_name(trial, i)] for i, _ in recs if video_name(trial, i) in done]

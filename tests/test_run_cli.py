@@ -57,6 +57,27 @@ def test_bad_camera_calibration_exits_2_with_one_line(tmp_path):
     assert not (tmp_path / "w").exists()
 
 
+def test_videos_flag_counts_trials_or_all_and_refuses_anything_else(tmp_path):
+    from experiments import configs
+
+    ap = configs.parser()
+    parse = lambda *a: configs.parse_videos(ap.parse_args(["grasp", *a]))  # noqa: E731
+    assert parse() == configs.VIDEO_TRIALS == 3
+    assert parse("--videos", "0") == 0 and parse("--videos", "12") == 12
+    assert parse("--videos", "all") is None and parse("--no-video") == 0
+    r = _run("grasp", "--videos", "some", "--workdir", str(tmp_path / "w"))
+    assert (
+        r.returncode == 2
+        and r.stderr == "error: --videos must be a count >= 0 or 'all', got 'some'\n"
+    )
+    assert not (tmp_path / "w").exists()
+
+
+def test_trials_together_flag_is_checked():
+    r = _run("grasp", "--trials-together", "sometimes")
+    assert r.returncode == 2 and "--trials-together: invalid choice" in r.stderr
+
+
 def test_help():
     r = _run("--help")
     assert (
