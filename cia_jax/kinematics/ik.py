@@ -5,7 +5,7 @@ the anchor frame:
 
     e   = [pos_t - p(q);  w log(rot_t R(q)^T)]          (metres; w = rot_weight m/rad)
     J_w = diag(1, 1, 1, w, w, w) J(q)                    (`rm65.tcp_pose_and_jacobian`)
-    dq  = J_w^T (J_w J_w^T + damping^2 I)^-1 e
+    dq  = J_w^T (J_w J_w^T + damping^2 I)^-1 e       (`spd_solve`: unrolled Cholesky)
     dq *= min(1, max_step / max|dq|)                     (only with a `max_step`)
     q'  = clip(q + dq, -limit, limit)
 
@@ -36,6 +36,40 @@ def _log(rot_log: str):
     if rot_log not in ROT_LOGS:
         raise ValueError(f"rot_log must be one of {sorted(ROT_LOGS)}, got {rot_log!r}")
     return ROT_LOGS[rot_log]
+
+
+def spd_solve(a: jax.Array, b: jax.Array) -> jax.Array:
+    """`x` with `a x = b` for a symmetric positive definite `a [n, n]` (small, static `n`) and
+    `b [n]`: Cholesky unrolled into plain arithmetic, then the two triangular solves.
+
+    The DLS normal matrix `J_w J_w^T + damping^2 I` is SPD (damping > 0). `jnp.linalg.solve`
+    lowers on the CPU to a LAPACK LU custom call per 6x6 system, which a `vmap` over thousands
+    of them (64 candidates x 33 start seeds x 80 iterations in the start-branch search) runs
+    one matrix at a time; this unrolled form is elementwise over the batch and fuses with the
+    rest of the iteration (the feasible plans of 64 grasp candidates: 1.58 s -> 0.95 s here).
+    Equal to `jnp.linalg.solve` to float32 rounding (`tests/kinematics/test_ik.py`).
+    """
+    n = a.shape[-1]
+    low = [[None] * n for _ in range(n)]
+    for i in range(n):
+        for j in range(i + 1):
+            acc = a[..., i, j]
+            for k in range(j):
+                acc = acc - low[i][k] * low[j][k]
+            low[i][j] = jnp.sqrt(acc) if i == j else acc / low[j][j]
+    y = [None] * n
+    for i in range(n):
+        acc = b[..., i]
+        for k in range(i):
+            acc = acc - low[i][k] * y[k]
+        y[i] = acc / low[i][i]
+    x = [None] * n
+    for i in reversed(range(n)):
+        acc = y[i]
+        for k in range(i + 1, n):
+            acc = acc - low[k][i] * x[k]
+        x[i] = acc / low[i][i]
+    return jnp.stack(x, axis=-1)
 
 
 def pose_error(
@@ -80,7 +114,7 @@ def dls_step(
         w = jnp.concatenate([jnp.ones(3), jnp.full(3, rot_weight)])
         jw = jac * w[:, None]
     eye = jnp.eye(6, dtype=q.dtype)
-    dq = jw.T @ jnp.linalg.solve(jw @ jw.T + damping**2 * eye, err)
+    dq = jw.T @ spd_solve(jw @ jw.T + damping**2 * eye, err)
     if max_step is not None:
         dq = dq * jnp.minimum(1.0, max_step / jnp.maximum(jnp.max(jnp.abs(dq)), 1e-9))
     return jnp.clip(q + dq, -limit, limit)

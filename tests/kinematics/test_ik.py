@@ -103,3 +103,28 @@ def test_step_bound_and_joint_limits_hold():
 def test_unknown_rotation_log_is_refused():
     with pytest.raises(ValueError, match="rot_log must be one of"):
         ik.dls_step(jnp.zeros(6), jnp.zeros(3), jnp.eye(3), limit=1.0, damping=0.03, rot_log="x")
+
+
+def test_spd_solve_matches_numpy_on_dls_normal_matrices():
+    """The unrolled Cholesky solve against numpy's float64 LU on the DLS normal matrices
+    `J J^T + damping^2 I` of random joint configurations, batched under `vmap`."""
+    from cia_jax.kinematics.ik import spd_solve
+    from cia_jax.kinematics.rm65 import tcp_pose_and_jacobian
+
+    rng = np.random.default_rng(0)
+    qs = rng.uniform(-2.5, 2.5, size=(256, 6)).astype(np.float32)
+    jac = np.asarray(jax.vmap(lambda q: tcp_pose_and_jacobian(q)[2])(jnp.asarray(qs)), np.float64)
+    a = jac @ np.swapaxes(jac, 1, 2) + 0.03**2 * np.eye(6)
+    b = rng.normal(size=(256, 6))
+    got = np.asarray(
+        jax.jit(jax.vmap(spd_solve))(jnp.asarray(a, jnp.float32), jnp.asarray(b, jnp.float32))
+    )
+    want = np.linalg.solve(a, b[..., None])[..., 0]
+    ref32 = jnp.linalg.solve(jnp.asarray(a, jnp.float32), jnp.asarray(b, jnp.float32)[..., None])
+    rel = lambda x: np.linalg.norm(x - want, axis=1) / np.linalg.norm(want, axis=1)  # noqa: E731
+    got_err, lu_err = rel(got), rel(np.asarray(ref32)[..., 0])
+    # float32 against float64: within the backward-stable bound cond(a) x eps (cond 146-3,943
+    # here), and as accurate as float32 LU (jnp.linalg.solve) in the median
+    cond, eps = np.linalg.cond(a), float(np.finfo(np.float32).eps)
+    assert np.all(got_err <= 2.0 * cond * eps)
+    assert np.median(got_err) <= 1.5 * np.median(lu_err)
