@@ -4,10 +4,10 @@ Each video is produced the way a real one would be seen by the extraction pipeli
 Sec. 3.1: a human body (SMPL-X 22-joint chain with a random height and arm proportions) is
 driven through a task-shaped motion (approach, contact, manipulate, retreat) by inverse
 kinematics of the spine and right arm; a camera at a random pose films it; the object moves
-with the task (the grasped object lifts, the drawer slides, the door swings, wiped marks
-shrink); body pose, 2D keypoints, object boxes and contact are corrupted by extraction noise
-and dropped detections; the action priors are then retargeted to the pelvis anchor and
-Savitzky-Golay smoothed. Per video: viewpoint, embodiment, layout, speed (non-uniform time
+with the task (the grasped object lifts, the drawer slides, the door swings, the box of the
+marks not yet wiped shrinks); body pose, 2D keypoints, object boxes and contact are corrupted
+by extraction noise and dropped detections; the action priors are then retargeted to the
+pelvis anchor and Savitzky-Golay smoothed. Per video: viewpoint, embodiment, layout, speed (non-uniform time
 warps) and pauses vary. Deterministic for a seed.
 
 Everything is one jitted, vmapped function shared by all tasks (a task is a set of plan
@@ -33,7 +33,7 @@ from cia_jax.priors import kinematics as kin
 from cia_jax.priors.camera import sample_camera
 from cia_jax.priors.format import Priors, priors_from_arrays
 from cia_jax.priors.smoothing import smooth_priors_arrays
-from cia_jax.tasks import N_MARKS
+from cia_jax.tasks import N_MARKS, wipe
 
 TASKS = task_defs.TASKS
 FPS = 30.0
@@ -154,11 +154,13 @@ def _wrist_targets(plan, times, t_app, t_knots, u_knots):
         )
         g = plan["hinge_pos"]
         corners = jax.vmap(lambda x: g + rz @ (x - g))(plan["corners"]) + disp * plan["attach"]
-        near = jnp.linalg.norm((plan["marks"] - pos)[:, :2], axis=1) < 0.03
-        erased = jnp.clip(erased + 0.35 * near * (contact > 0.5), 0.0, 1.0)
+        # Marks: erased once the touching wiping fingertip passes within the robot's radius.
+        tip = pos + rot @ plan["tip"]
+        near = jnp.linalg.norm((plan["marks"] - tip)[:, :2], axis=1) < wipe.ERASE_RADIUS
+        erased = erased | (near & (contact > 0.5))
         return erased, (pos, rot, contact, phase, corners, erased)
 
-    _, out = jax.lax.scan(frame, jnp.zeros(N_MARKS), times)
+    _, out = jax.lax.scan(frame, jnp.zeros(N_MARKS, bool), times)
     return out
 
 
@@ -253,14 +255,10 @@ def _render(plan: dict, key: jax.Array) -> dict:
     # Object box from the object's own 3D motion.
     cam_pts = jnp.einsum("ij,tkj->tki", world_to_cam, corners - eye)
     px = kin.project(cam_pts, focal, center)
-    mark_r = 0.02 * (1.0 - erased) + 0.002
-    mark_pts = (
-        plan["marks"][None, :, None, :]
-        + mark_r[..., None, None]
-        * jnp.array([[1.0, 1, 0], [-1, -1, 0], [1, -1, 0], [-1, 1, 0]])[None, None]
-    )
-    mark_cam = jnp.einsum("ij,tmkj->tmki", world_to_cam, mark_pts - eye)
-    mpx = kin.project(mark_cam, focal, center).reshape(T_MAX, -1, 2)
+    # Wiping: the box of the marks not yet wiped, as the robot's cameras see it.
+    mark_pts = jax.vmap(wipe.remaining_marks_points, in_axes=(None, 0))(plan["marks"], ~erased)
+    mark_cam = jnp.einsum("ij,tmj->tmi", world_to_cam, mark_pts - eye)
+    mpx = kin.project(mark_cam, focal, center)
     box_obj = jnp.concatenate([px.min(axis=1), px.max(axis=1)], axis=1)
     box_marks = jnp.concatenate([mpx.min(axis=1), mpx.max(axis=1)], axis=1)
     box = jnp.where(plan["wipe"] > 0.5, box_marks, box_obj)

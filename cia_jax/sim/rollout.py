@@ -138,7 +138,10 @@ def observe(task, geom_size, layout, v: StateView, qpos0, erased, cam: PinholeCa
         rot=matrix_to_axis_angle(v.site_xmat[i.tcp]),
         kp=camera.project(tcp, cam)[None, :],
         contact=ho.any().astype(jnp.float32),
-        box=camera.box_of(_box_corners(task, geom_size, layout, v), cam),
+        box=camera.box_of(
+            tasks.get(task).box_points(_box_corners(task, geom_size, layout, v), layout, erased),
+            cam,
+        ),
         progress=success.progress(task, v.qpos, qpos0, erased),
         n_contact=ho.sum().astype(jnp.int32),
         q=v.qpos[i.arm_qpos],

@@ -211,6 +211,12 @@ class Task(abc.ABC):
     def box_geom(self, ids: SceneIds, geom_size, layout: Layout):
         """`(geom id, half-extents [3])` of the geom whose box the cameras see."""
 
+    def box_points(self, corners: jax.Array, layout: Layout, erased: jax.Array) -> jax.Array:
+        """`[P, 3]` anchor-frame points whose image box is the object box the cameras report:
+        by default the `corners [8, 3]` of the `box_geom` box; wiping reports the marks not yet
+        wiped instead (`erased [N_MARKS]` bool), what the task changes."""
+        return corners
+
     # --- motion -----------------------------------------------------------------------------
 
     @abc.abstractmethod
@@ -231,7 +237,8 @@ class Task(abc.ABC):
         """How the object moves in a human demonstration: `corners [8, 3]` of its box at the
         start, `attach [3]` (axes along which it follows the hand), `hinge` (1: it swings
         about `hinge_pos [3]` from `angles[0]` to `angles[1]`), `marks [N_MARKS, 3]` and
-        `wipe` (1: the box is the marks')."""
+        `wipe` (1: the box is the marks not yet wiped, `wipe.remaining_marks_points`) and `tip [3]`
+        (the tool-frame offset of the point that erases marks, zero but for wiping)."""
 
 
 def box_corners(center: jax.Array, half) -> jax.Array:
@@ -252,6 +259,7 @@ def demo_object(corners, **parts) -> dict:
         attach=jnp.zeros(3),
         marks=jnp.zeros((N_MARKS, 3)),
         wipe=jnp.array(0.0),
+        tip=jnp.zeros(3),
         corners=corners,
     )
     out.update(parts)

@@ -6,6 +6,11 @@ board only; a touching hand-board contact point erases the marks within `ERASE_R
 Progress: the fraction of marks erased. Success: more than `WIPE_FRAC` erased. The hand stays
 open (`open_hand`). Scripted reference: the open hand pitched down by `WIPE_TILT`, the middle
 fingertip pressed `WIPE_PRESS` into the board, one stroke along y and back.
+
+The object box the cameras report is the box of the marks not yet wiped
+(`remaining_marks_points`), for the robot (`Wipe.box_points`, from the rollout's erased marks)
+and in the human videos (`priors.synthetic`, from the demonstrator's fingertip) alike: the
+static board, or marks that only fade, would hide the task's progress from the reward.
 """
 
 from __future__ import annotations
@@ -37,6 +42,12 @@ WIPE_FRAC = 0.9
 ERASE_RADIUS = 0.022  # m, a touching contact point erases marks this close (xy)
 WIPE_TILT = 0.35  # radians the wiping hand (fingers) points down from horizontal
 WIPE_PRESS = 0.006  # metres the fingers are pushed into the board
+MARK_RADIUS = 0.008  # m, the mark geoms' radius
+# tool-frame offset of the wiping (middle) fingertip from the tool point
+WIPE_TIP = np.array([0.004, 0.0, motion.FINGER_BASE_Z + 0.044 + 0.034], np.float32) - np.array(
+    [0.0, 0.0, 0.10], np.float32
+)
+_MARK_SQUARE = np.array([[1, 1, 0], [-1, -1, 0], [1, -1, 0], [-1, 1, 0]], np.float32)
 
 RANGES = {
     "board_x": (0.32, 0.44),
@@ -44,6 +55,30 @@ RANGES = {
     "table_z": (-0.12, -0.04),
     "stroke": (0.08, 0.12),  # half-length of the wiping stroke along y
 }
+
+
+def remaining_marks_points(marks: jax.Array, remaining: jax.Array) -> jax.Array:
+    """`[4 N_MARKS, 3]` points whose image box is the box of the marks not yet wiped.
+
+    Each remaining mark contributes the four corners of its `MARK_RADIUS` square; a wiped
+    mark's points are put on a remaining mark's centre (inside the box, so they change
+    nothing). Once every mark is wiped, all points are the marks' centroid: a zero-size box,
+    defined by the scene alone, so that the robot's observer needs no memory beyond the erased
+    flags (pure, vmappable).
+
+    Args:
+      marks: `[N_MARKS, 3]` mark centres, anchor frame.
+      remaining: `[N_MARKS]` bool, True where the mark is not wiped yet.
+    """
+    pts = marks[:, None, :] + MARK_RADIUS * jnp.asarray(_MARK_SQUARE)[None]
+    fill = jnp.where(remaining.any(), marks[jnp.argmax(remaining)], marks.mean(axis=0))
+    return jnp.where(remaining[:, None, None], pts, fill).reshape(-1, 3)
+
+
+def marks_3d(layout: Layout) -> jax.Array:
+    """`[N_MARKS, 3]` mark centres on the board's top face (`layout.target[2]`)."""
+    z = jnp.broadcast_to(layout.target[2], (N_MARKS, 1))
+    return jnp.concatenate([layout.marks, z], axis=1)
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -120,6 +155,9 @@ class Wipe(Task):
         gid = int(ids.obj.geoms[0])
         return gid, geom_size[gid]
 
+    def box_points(self, corners, layout, erased):
+        return remaining_marks_points(marks_3d(layout), ~erased)
+
     def workspace(self):
         r = self.ranges
         s = r["stroke"][1]
@@ -129,12 +167,11 @@ class Wipe(Task):
         lay = layout
         rot = rot_y(np.pi / 2 + WIPE_TILT)
         middle = motion.FINGERS[1]
-        tip = jnp.array([0.004, 0.0, motion.FINGER_BASE_Z + 0.044 + 0.034])  # middle fingertip
         r_tip = 0.95 * middle[4]
 
         def at(y):
             t = jnp.stack([lay.target[0], y, lay.target[2] + r_tip - WIPE_PRESS])
-            return t - rot @ (tip - jnp.array([0.0, 0.0, 0.10]))
+            return t - rot @ jnp.asarray(WIPE_TIP)
 
         a = at(lay.target[1] + lay.stroke + 0.03)
         b = at(lay.target[1] - lay.stroke - 0.03)
@@ -150,9 +187,11 @@ class Wipe(Task):
         return (z < z.min() + 0.008).astype(jnp.float32)
 
     def demo_object(self, layout):
-        marks = jnp.concatenate([layout.marks, jnp.full((N_MARKS, 1), layout.target[2])], axis=1)
         return demo_object(
-            box_corners(layout.target, jnp.asarray(BOARD_HALF)), marks=marks, wipe=jnp.array(1.0)
+            box_corners(layout.target, jnp.asarray(BOARD_HALF)),
+            marks=marks_3d(layout),
+            wipe=jnp.array(1.0),
+            tip=jnp.asarray(WIPE_TIP),
         )
 
 
