@@ -22,6 +22,8 @@ from cia_jax.adapt.config import REWARDS, AdaptConfig
 HARDWARE = ("sim", "realman", "dry-run")
 ROLLOUTS = ("auto", "mjx", "c")
 CAMERA_KEYS = ("fx", "fy", "cx", "cy", "width", "height")
+ROTATIONS = ("axis_angle", "6d")
+FRAME_RATES = ("native", "robot")
 
 
 class ConfigError(ValueError):
@@ -42,6 +44,20 @@ class AlignConfig:
     # 600 steps: the reward ranks executions by success (within-trial ROC AUC 0.77 default
     # model, 0.93 quick model; 60 steps: 0.30, i.e. worse than chance; see README, "Adapt").
     train_steps: int = 600
+    # how the wrist / tcp rotation is fed (`IAAConfig.rotation`): "axis_angle" or "6d"
+    rotation: str = "axis_angle"
+    # the clock both embodiments are embedded on: "native" (human videos at their fps, robot
+    # executions at one row per plan step) or "robot" (human videos resampled to the robot's
+    # row rate before the IAAformer is trained and the reward embeds them)
+    frame_rate: str = "native"
+
+    def __post_init__(self):
+        if self.rotation not in ROTATIONS:
+            raise ConfigError(f"align.rotation '{self.rotation}'; valid: {', '.join(ROTATIONS)}")
+        if self.frame_rate not in FRAME_RATES:
+            raise ConfigError(
+                f"align.frame_rate '{self.frame_rate}'; valid: {', '.join(FRAME_RATES)}"
+            )
 
 
 @dataclasses.dataclass(frozen=True)
@@ -120,7 +136,7 @@ def _config(task: str, quick: bool) -> RunConfig:
         quick=True,
         trials=4,
         data=DataConfig(videos=32),
-        align=AlignConfig(train_steps=300),
+        align=dataclasses.replace(cfg.align, train_steps=300),
         gan=dataclasses.replace(cfg.gan, train_steps=1200),
         adapt=adapt,
     )

@@ -80,17 +80,34 @@ def priors_stage(cfg, priors: list, workdir: Path) -> dict:
     return out
 
 
+def align_priors(cfg, priors: list) -> list:
+    """The human videos as the IAAformer is trained on and the reward embeds them: resampled
+    from the human fps (`priors.synthetic.FPS`) to the robot's row rate (`trials.plan_dt`)
+    when `cfg.align.frame_rate == "robot"`, else as they are. TrajGAN keeps the originals."""
+    if cfg.align.frame_rate == "native":
+        return list(priors)
+    from cia_jax.priors.resample import resample_rate
+    from cia_jax.priors.synthetic import FPS
+    from experiments.trials import plan_dt
+
+    return [resample_rate(p, FPS, 1.0 / plan_dt(cfg)) for p in priors]
+
+
 def iaaformer_stage(cfg, priors: list, workdir: Path):
-    """Trains (or resumes) the IAAformer on the human videos `priors` alone, in
-    `workdir/iaa`; returns `(params, IAAConfig)`. Nothing of the robot (rollouts, success
-    labels, simulator state) enters: `priors` are the demonstrations of `--data` or the
-    synthetic generator (`tests/test_human_only.py` checks it)."""
+    """Trains (or resumes) the IAAformer on the human videos `priors` alone (on the clock of
+    `align_priors`), in `workdir/iaa`; returns `(params, IAAConfig)`. Nothing of the robot
+    (rollouts, success labels, simulator state) enters: `priors` are the demonstrations of
+    `--data` or the synthetic generator (`tests/test_human_only.py` checks it)."""
     from cia_jax.align import peers
     from cia_jax.align import train as align_train
 
     seed = seeds.stream_seed(cfg.seed, "align")
     acfg = align_train.get_config(quick=cfg.quick, task=cfg.task, seed=seed)
     acfg = dataclasses.replace(acfg, epochs=max(1, cfg.align.train_steps // acfg.steps_per_epoch))
+    acfg = dataclasses.replace(
+        acfg, model=dataclasses.replace(acfg.model, rotation=cfg.align.rotation)
+    )
+    priors = align_priors(cfg, priors)
     _say(
         f"[learn] IAAformer: {acfg.epochs} epochs x {acfg.steps_per_epoch} steps on {len(priors)} videos"
     )
@@ -137,7 +154,7 @@ def learn_stage(cfg, priors: list, workdir: Path):
     gan = train_gan(gcfg, data, key, workdir=workdir / "trajgan", on_chunk=on_chunk)
     curves.write_tensorboard(workdir)
     dirs = tdir.semantic_directions(tdir.fc_matrix(gan), cfg.gan.directions)
-    batch = pad_batch(priors)
+    batch = pad_batch(align_priors(cfg, priors))
     z = embed_batch(iaa_params, batch, mcfg)
     t2 = time.time()
     learned = Learned(
@@ -294,6 +311,7 @@ __all__ = [
     "run",
     "priors_stage",
     "iaaformer_stage",
+    "align_priors",
     "learn_stage",
     "adapt_stage",
     "write_results",
