@@ -60,11 +60,20 @@ def reward_ranking(records: list[dict]) -> dict:
     }
 
 
-VARIANTS = (("head", False), ("head", True), ("recording", False), ("recording", True))
+# (camera, two-sided reward, robot resampled to the human fps before the reward)
+VARIANTS = (
+    ("head", False, False),
+    ("head", True, False),
+    ("recording", False, False),
+    ("recording", True, False),
+    ("recording", False, True),
+    ("recording", True, True),
+)
 
 
-def _name(camera: str, two_sided: bool) -> str:
-    return f"{camera}/{'two_sided' if two_sided else 'one_sided'}"
+def _name(camera: str, two_sided: bool, human_fps: bool = False) -> str:
+    rate = "/robot_at_human_fps" if human_fps else ""
+    return f"{camera}/{'two_sided' if two_sided else 'one_sided'}{rate}"
 
 
 def auc_within_and_pooled(groups: list[np.ndarray], rewards: list[np.ndarray]) -> dict:
@@ -83,9 +92,18 @@ def auc_within_and_pooled(groups: list[np.ndarray], rewards: list[np.ndarray]) -
 
 
 def scripted_check(
-    task: str, n_layouts: int, out: Path, quick: bool = False, seed: int = 0
+    task: str,
+    n_layouts: int,
+    out: Path,
+    quick: bool = False,
+    seed: int = 0,
+    rotation: str | None = None,
+    frame_rate: str | None = None,
+    head_camera: bool = True,
 ) -> dict:
-    """The scripted check of one task (see the module docstring); returns its JSON row."""
+    """The scripted check of one task (see the module docstring); returns its JSON row.
+    `rotation` / `frame_rate` override `align.rotation` / `align.frame_rate` of the config;
+    `head_camera=False` rolls out the recording camera's variants only."""
     import jax
     import jax.numpy as jnp
 
@@ -94,18 +112,24 @@ def scripted_check(
     from cia_jax.kinematics.rotations import unwrap_axis_angle
     from cia_jax.priors import synthetic
     from cia_jax.priors.format import pad_batch
+    from cia_jax.priors.resample import resample_batch
     from cia_jax.sim import camera, reference, rollout, scenes
     from cia_jax.tasks import robot_command
     from cia_jax.trajgan.data import trajectories_from_priors
     from experiments import pipeline
-    from experiments.configs import get_config
+    from experiments.configs import get_config, replace
+    from experiments.trials import plan_dt
 
     cfg = get_config(task, quick)
     cfg = dataclasses.replace(cfg, seed=seed)
+    if rotation is not None:
+        cfg = replace(cfg, **{"align.rotation": rotation})
+    if frame_rate is not None:
+        cfg = replace(cfg, **{"align.frame_rate": frame_rate})
     humans = synthetic.generate_videos(task, cfg.data.videos, seeds.stream_seed(cfg.seed, "data"))
     (out / task).mkdir(parents=True, exist_ok=True)
     params, mcfg = pipeline.iaaformer_stage(cfg, humans, out / task)
-    batch = pad_batch(humans)
+    batch = pad_batch(pipeline.align_priors(cfg, humans))
     z_h, m_h = embed_batch(params, batch, mcfg), batch.mask
     steps, substeps = cfg.gan.traj_steps, cfg.sim.substeps
     lays, trajs, names = [], [], []
@@ -124,12 +148,12 @@ def scripted_check(
     head = jax.tree_util.tree_map(
         lambda x: jnp.broadcast_to(x, (len(names), *x.shape)), camera.head_camera()
     )
-    res = {
-        "recording": rollout.rollout_c_batch(task, lays, trajs, substeps),
-        "head": rollout.rollout_c_batch(task, lays, trajs, substeps, cams=head),
-    }
+    res = {"recording": rollout.rollout_c_batch(task, lays, trajs, substeps)}
+    if head_camera:
+        res["head"] = rollout.rollout_c_batch(task, lays, trajs, substeps, cams=head)
     success = np.asarray(res["recording"].success)
-    assert np.array_equal(success, np.asarray(res["head"].success))  # the camera moves nothing
+    if head_camera:  # the camera moves nothing
+        assert np.array_equal(success, np.asarray(res["head"].success))
     per = len(names) // n_layouts
     groups = [success[i * per : (i + 1) * per] for i in range(n_layouts)]
     row = {
@@ -137,15 +161,23 @@ def scripted_check(
         "layouts": n_layouts,
         "executions": len(names),
         "quick": quick,
+        "align": {"rotation": cfg.align.rotation, "frame_rate": cfg.align.frame_rate},
+        "execution_names": names,
+        "execution_success": success.astype(int).tolist(),
         "success_by_execution": {
             n: float(np.mean([s for s, k in zip(success, names, strict=True) if k == n]))
             for n in dict.fromkeys(names)
         },
     }
     k_trial = seeds.stream_key(cfg.seed, "adapt")
-    for cam, two in VARIANTS:
+    variants = [
+        v for v in VARIANTS if v[0] in res and not (v[2] and cfg.align.frame_rate != "native")
+    ]
+    for cam, two, to_human in variants:
         p = res[cam].priors
         p = p.replace(wrist_rot=jax.vmap(unwrap_axis_angle)(p.wrist_rot))
+        if to_human:
+            p = resample_batch(p, 1.0 / plan_dt(cfg), synthetic.FPS)
         rewards = []
         for i in range(n_layouts):
             sl = jax.tree_util.tree_map(lambda x, i=i: x[i * per : (i + 1) * per], p)
@@ -155,8 +187,10 @@ def scripted_check(
                     alignment_fitness(params, sl, z_h, m_h, key, mcfg, cfg.adapt.reward_demos, two)
                 )
             )
-        row[_name(cam, two)] = auc_within_and_pooled(groups, rewards)
-        row[_name(cam, two)]["mean_reward"] = {
+        name = _name(cam, two, to_human)
+        row[name] = auc_within_and_pooled(groups, rewards)
+        row[name]["rewards"] = np.concatenate(rewards).round(5).tolist()
+        row[name]["mean_reward"] = {
             n: float(
                 np.mean([r for r, k in zip(np.concatenate(rewards), names, strict=True) if k == n])
             )
@@ -166,17 +200,17 @@ def scripted_check(
 
 
 def scripted_markdown(rows: list[dict]) -> str:
-    """One line per task: within-layout AUC (pooled AUC) per camera / reward variant."""
-    head = " | ".join(_name(c, t) for c, t in VARIANTS)
+    """One line per task: within-layout AUC (pooled AUC) per camera / reward variant ("-"
+    where a row lacks the variant)."""
+    head = " | ".join(_name(*v) for v in VARIANTS)
     lines = [
         f"| task | layouts (mixed) | success: replay, reference | {head} |",
         "|---|---|---|" + "---|" * len(VARIANTS),
     ]
+    cell = lambda m: f"{m['within']:.2f} ({m['pooled']:.2f})" if m else "-"
     for r in rows:
         s = r["success_by_execution"]
-        cells = " | ".join(
-            f"{r[_name(c, t)]['within']:.2f} ({r[_name(c, t)]['pooled']:.2f})" for c, t in VARIANTS
-        )
+        cells = " | ".join(cell(r.get(_name(*v))) for v in VARIANTS)
         lines.append(
             f"| {r['task']} | {r['layouts']} ({r[_name(*VARIANTS[0])]['layouts']}) "
             f"| {s['replay']:.2f}, {s['reference']:.2f} | {cells} |"
@@ -188,6 +222,7 @@ def scripted_main(argv: list[str]) -> int:
     import argparse
 
     from cia_jax.tasks import TASKS
+    from experiments.configs import FRAME_RATES, ROTATIONS
 
     ap = argparse.ArgumentParser(prog="python -m experiments.reward_auc --scripted")
     ap.add_argument(
@@ -198,6 +233,18 @@ def scripted_main(argv: list[str]) -> int:
         "--quick", action="store_true", help="the quick IAAformer config of experiments.run --quick"
     )
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument(
+        "--rotation", choices=ROTATIONS, default=None, help="align.rotation (default: the config's)"
+    )
+    ap.add_argument(
+        "--frame-rate",
+        choices=FRAME_RATES,
+        default=None,
+        help="align.frame_rate (default: the config's)",
+    )
+    ap.add_argument(
+        "--no-head", action="store_true", help="the recording camera's variants only (faster)"
+    )
     ap.add_argument("--out", type=Path, default=Path("runs/reward_auc"))
     args = ap.parse_args(argv)
     bad = [t for t in args.tasks if t not in TASKS]
@@ -210,7 +257,18 @@ def scripted_main(argv: list[str]) -> int:
     args.out.mkdir(parents=True, exist_ok=True)
     rows = []
     for task in args.tasks:
-        rows.append(scripted_check(task, args.layouts, args.out, args.quick, args.seed))
+        rows.append(
+            scripted_check(
+                task,
+                args.layouts,
+                args.out,
+                args.quick,
+                args.seed,
+                args.rotation,
+                args.frame_rate,
+                not args.no_head,
+            )
+        )
         (args.out / "scripted_auc.json").write_text(json.dumps(rows, indent=1))
         md = scripted_markdown(rows)
         (args.out / "scripted_auc.md").write_text(md)

@@ -44,7 +44,7 @@ def test_scripted_auc_by_hand_and_cli_edges(capsys):
     )
     assert m["pooled"] == wins / 18
     row = {"task": "grasp", "layouts": 3, "success_by_execution": {"replay": 1.0, "reference": 0.5}}
-    row.update({_name(c, t): m for c, t in VARIANTS})
+    row.update({_name(*v): m for v in VARIANTS})
     md = scripted_markdown([row])
     assert md.splitlines()[-1].startswith("| grasp | 3 (2) | 1.00, 0.50 | 0.75 (")
     assert main(["--scripted", "juggle"]) == 2
