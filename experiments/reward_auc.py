@@ -2,6 +2,7 @@
 
 python -m experiments.reward_auc LOG.jsonl [LOG.jsonl ...]
 python -m experiments.reward_auc --scripted [TASK ...] [--layouts N] [--quick] [--out DIR]
+    [--rotation axis_angle|6d] [--frame-rate native|robot] [--no-head]
 
 For each `cia_jax.adapt.log.ExecutionLog` file (an `experiments.run` workdir's
 `executions.jsonl`, or a table run's `baselines/*_plan_executions.jsonl`): the ROC AUC of the
@@ -17,10 +18,14 @@ stream ("novel_layouts" of `cia_jax.seeds`), and rolls out in MuJoCo C, per layo
 (`priors.synthetic.video_on_layout` resampled to the plan's 64 rows) and the scripted
 executions of `sim.reference.scripted_executions` (reference, static, reach_hold, partial,
 offset). Labels are the simulator's success flags. Every execution is filmed by the head
-camera and by the scene's recording camera (`sim.camera`), and scored with the one-sided
-(paper) and the two-sided reward, 4 demonstrations drawn with one key per layout as a trial
-draws them. Reported per task and variant: the ROC AUC of the reward against success within
-each layout (mean over layouts with both outcomes) and pooled over all layouts. Writes
+camera (unless `--no-head`) and by the scene's recording camera (`sim.camera`), and scored
+with the one-sided (paper) and the two-sided reward, 4 demonstrations drawn with one key per
+layout as a trial draws them; with `align.frame_rate` "native", also with the recording
+camera's executions resampled to the human fps before the reward (`priors.resample`).
+`--rotation` and `--frame-rate` override `align.rotation` / `align.frame_rate` (a different
+IAAformer: use another `--out`). Reported per task and variant: the ROC AUC of the reward
+against success within each layout (mean over layouts with both outcomes) and pooled over all
+layouts; the JSON also holds every execution's name, success and rewards. Writes
 `OUT/scripted_auc.json` and `OUT/scripted_auc.md`.
 """
 
@@ -202,7 +207,8 @@ def scripted_check(
 def scripted_markdown(rows: list[dict]) -> str:
     """One line per task: within-layout AUC (pooled AUC) per camera / reward variant ("-"
     where a row lacks the variant)."""
-    head = " | ".join(_name(*v) for v in VARIANTS)
+    names = [_name(*v) for v in VARIANTS]
+    head = " | ".join(names)
     lines = [
         f"| task | layouts (mixed) | success: replay, reference | {head} |",
         "|---|---|---|" + "---|" * len(VARIANTS),
@@ -212,7 +218,7 @@ def scripted_markdown(rows: list[dict]) -> str:
         s = r["success_by_execution"]
         cells = " | ".join(cell(r.get(_name(*v))) for v in VARIANTS)
         lines.append(
-            f"| {r['task']} | {r['layouts']} ({r[_name(*VARIANTS[0])]['layouts']}) "
+            f"| {r['task']} | {r['layouts']} ({next(r[n] for n in names if n in r)['layouts']}) "
             f"| {s['replay']:.2f}, {s['reference']:.2f} | {cells} |"
         )
     return "\n".join(lines) + "\n"

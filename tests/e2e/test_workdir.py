@@ -170,6 +170,35 @@ def test_nested_config_round_trips_exactly_through_the_workdir(tmp_path):
     unlock(tmp_path / "w")
 
 
+def test_align_options_reach_the_iaaformer_and_bad_values_are_refused(tmp_path, monkeypatch):
+    """`align.rotation` is the trained model's rotation input; `align.frame_rate` "robot"
+    trains on the human videos resampled to the plan's row rate (30 fps -> 12.5 Hz)."""
+    from cia_jax.align import train as align_train
+    from cia_jax.priors.synthetic import generate_videos
+    from experiments import pipeline
+
+    with pytest.raises(configs.ConfigError, match="align.rotation 'quat'; valid: axis_angle, 6d"):
+        configs.AlignConfig(rotation="quat")
+    with pytest.raises(configs.ConfigError, match="align.frame_rate '30'; valid: native, robot"):
+        configs.AlignConfig(frame_rate="30")
+    seen = {}
+
+    def fake_train(cfg, workdir, priors, *a, **k):
+        seen["cfg"], seen["priors"] = cfg, list(priors)
+        raise RuntimeError("stop")
+
+    monkeypatch.setattr(align_train, "train", fake_train)
+    humans = generate_videos("grasp", 2, 0)
+    cfg = configs.replace(
+        get_config("grasp", quick=True), **{"align.rotation": "6d", "align.frame_rate": "robot"}
+    )
+    with pytest.raises(RuntimeError, match="stop"):
+        pipeline.iaaformer_stage(cfg, humans, tmp_path)
+    assert seen["cfg"].model.rotation == "6d"
+    for h, p in zip(humans, seen["priors"], strict=True):
+        assert p.length == int((h.length - 1) * 12.5 / 30.0 + 1e-6) + 1
+
+
 def test_old_flat_config_is_refused_in_one_line_naming_the_file_and_the_field(tmp_path):
     """A workdir of the flat config (`cem_population` etc. at the top) is neither resumed nor
     repaired: one line names its `config.json` and the first field this version lacks."""
