@@ -285,6 +285,19 @@ def parser(
         "one_sided (the paper's Eq. reward)",
     )
     add(
+        "--rotation",
+        choices=ROTATIONS,
+        default=None,
+        help=f"align.rotation: the IAAformer's rotation input (default {d.align.rotation})",
+    )
+    add(
+        "--frame-rate",
+        choices=FRAME_RATES,
+        default=None,
+        help=f"align.frame_rate: native (default {d.align.frame_rate}: each embodiment at its own "
+        "rate) or robot (the human videos resampled to the robot's row rate)",
+    )
+    add(
         "--trials",
         type=int,
         default=None,
@@ -343,6 +356,8 @@ def from_flags(args: argparse.Namespace) -> RunConfig:
         "trials": args.trials,
         "adapt.population": args.population,
         "adapt.reward": args.reward,
+        "align.rotation": args.rotation,
+        "align.frame_rate": args.frame_rate,
         "sim.rollouts": args.rollouts,
         "hardware.kind": args.hardware,
         "hardware.ip": args.robot_ip,
