@@ -315,95 +315,125 @@ def total_loss(
     return loss, {**parts, "total": loss}
 
 
-# --- the fused kernel: forward with saved softmaxes, hand-derived backward -------------------
+# --- the fused kernel: forward with shared products, hand-derived backward ----------------
 #
-# Per pair (K = M + N + Ma + Mo keys, zall = [z_i; z_j; z_a; z_o], r = rsqrt(|zall|^2 + eps)),
-# the products are, forward:
-#   s = (z_i @ zall^T) r_i r^T  [M, D] x [D, K]   every similarity block (TCC, HIC, monotonic)
-#   u = alpha @ z_j             [M, N] x [N, D]   soft nearest neighbours (only for |u|)
-#   w = (alpha |z_j|) @ s_ij^T  [M, N] x [N, M]   the cycle back, through the similarities
+# Per pair (partners X in {i, j, a, o} = z_i, z_j, z_action_aug, z_object_aug, r_X =
+# rsqrt(|z_X|^2 + eps) per row, K = M + N + Ma + Mo), the products are, forward:
+#   P_X = z_i @ z_X^T           [M, D] x [D, M|N]  one per partner, raw: s_X = P_X r_i r_X^T
+#                                                  are the cosines read by TCC, HIC, monotonic
+#   u   = alpha @ z_j           [M, N] x [N, D]    soft nearest neighbours (only for |u|)
+#   W   = alpha @ P_ij^T        [M, N] x [N, M]    the cycle back, through the similarities
 # and backward:
-#   d_a  = d_w @ s_ij           [M, M] x [M, N]
-#   d_s_ij += d_w^T @ a         [M, M] x [M, N]
-#   v    = u @ z_j^T            [M, D] x [D, N]   (through |u|)
-#   d_zj += alpha^T @ d_u       [N, M] x [M, D]   (through |u|)
-#   d z_i = d_raw @ zall        [M, K] x [K, D]   (z_i as the query)
-#   d zall += d_raw^T @ z_i     [K, M] x [M, D]   (every row as a key, z_i's own included)
-# The cycle back `z_hat @ n_i^T` needs no D-wide product: `z_j = n_j |z_j|`, so
-# `u @ n_i^T = (alpha * |z_j|) @ (n_j @ n_i^T) = (alpha * |z_j|) @ s_ij^T`, an `N`-deep product
-# of matrices the similarity pass already holds, and its backward stays in `[M, N]` space.
-# The unit vectors are never formed: the product takes the raw embeddings and its `[M, K]`
-# result is scaled by `r_i r^T`; the norms' backward is a `[K]` coefficient per row of zall.
+#   d_alpha  = d_W @ P_ij       [M, M] x [M, N]
+#   d_P_ij  += d_W^T @ alpha    [M, M] x [M, N]
+#   V        = u @ z_j^T        [M, D] x [D, N]    (through |u|)
+#   d_z_j   += (cu alpha)^T @ u [N, M] x [M, D]    (through |u|)
+#   d_z_i    = (d_P_ii + d_P_ii^T) @ z_i + sum_{X != i} d_P_X @ z_X   (z_i as the query; the
+#              symmetric block's key side folded in)           [M, K] x [K, D] in four parts
+#   d_z_X    = d_P_X^T @ z_i for X in {j, a, o}, one product    [K - M, M] x [M, D]
+# The cycle back `z_hat @ n_i^T` needs no D-wide product: `u @ z_i^T = alpha @ P_ij^T`, and
+# `sim(z_hat[m], z_i[k]) = |u_m|^-1 r_i[k] W[m, k]`. The unit vectors are never formed: the
+# raw products are scaled inside the elementwise fusions that read them.
+#
+# What makes it fast on a CPU is memory traffic, not flops (`benchmarks/README.md`): the
+# inputs are never concatenated (a `[K, D]` copy per pair, in and out, was the largest cost
+# of the earlier kernel), no `[M, K]` array but the products is written by the forward (the
+# backward recomputes HIC's and TCC's softmaxes from the products and the saved
+# log-sum-exps inside the fusions that consume them), masks are `where`s on iota comparisons
+# fused into their consumers (no boolean arrays materialised), and the HIC denominator is
+# assembled from the per-block sums: the `[M, N]` block shares alpha's `exp(l_ij - pos)`
+# (`pos`, alpha's max, is HIC's positive), the others are shifted by their own maximum.
 # Flop counts of this and the earlier variants: `benchmarks/README.md`, `benchmarks.gemm`.
+
+
+def _nt(x: jax.Array, y: jax.Array) -> jax.Array:
+    """`x @ y^T`, contracting the last (contiguous) axes of both: no transposed copy."""
+    return jax.lax.dot_general(x, y, (((1,), (1,)), ((), ())))
+
+
+def _tn(x: jax.Array, y: jax.Array) -> jax.Array:
+    """`x^T @ y`, contracting the first axes of both."""
+    return jax.lax.dot_general(x, y, (((0,), (0,)), ((), ())))
+
+
+def _rnorm(z: jax.Array) -> jax.Array:
+    """`[R, D]` -> `[R]` inverse norms `rsqrt(|z|^2 + eps)` (as `normalize` uses)."""
+    return jax.lax.rsqrt(jnp.sum(z * z, axis=-1) + EPS)
+
+
+def _lse_rows(x: jax.Array) -> jax.Array:
+    """Row-wise log-sum-exp of finite logits (no gradient is taken through it)."""
+    mx = jnp.max(x, axis=-1)
+    return mx + jnp.log(jnp.sum(jnp.exp(x - mx[:, None]), axis=-1))
+
+
+def _sims(P: jax.Array, r_i: jax.Array, r_x: jax.Array) -> jax.Array:
+    """Cosine similarities from a raw product `P = z_i @ z_x^T` and the inverse norms."""
+    return P * r_i[:, None] * r_x[None, :]
+
+
+def _hic_logits(ps, rs, mask_i, inv_t):
+    """HIC's logits of the blocks other than `[M, N]`: `(ii, ia, io)`, `_NEG` where excluded
+    (the frame itself in `ii`, padded frames everywhere)."""
+    (P_ii, _, P_ia, P_io), (r_i, _, r_a, r_o) = ps, rs
+    m = P_ii.shape[0]
+    keep = mask_i[None, :]
+    not_self = keep & (jnp.arange(m)[:, None] != jnp.arange(m)[None, :])
+    q_ii = jnp.where(not_self, _sims(P_ii, r_i, r_i) * inv_t, _NEG)
+    q_ia = jnp.where(keep, _sims(P_ia, r_i, r_a) * inv_t, _NEG)
+    q_io = jnp.where(keep, _sims(P_io, r_i, r_o) * inv_t, _NEG)
+    return q_ii, q_ia, q_io
+
+
+def _tcc_logits(W, ru, r_i, mask_i, inv_t):
+    """TCC's `[M, M]` logits `sim(z_hat[m], z_i[k]) / t` (masked) and the similarities."""
+    rr = W * ru[:, None] * r_i[None, :]
+    return jnp.where(mask_i[None, :], rr * inv_t, _NEG), rr
 
 
 def _fused_fwd(z_i, z_j, z_a, z_o, mask_i, mask_j, t):
     """The three losses of one pair and the residuals of `_fused_bwd` (same values as
     `pair_sims` and the `*_from_sims` functions)."""
     m, n = z_i.shape[0], z_j.shape[0]
-    zall = jnp.concatenate([z_i, z_j, z_a, z_o], axis=0)  # keys: i, j, action-aug, object-aug
-    r = jax.lax.rsqrt(jnp.sum(zall * zall, axis=-1) + EPS)  # [K]
-    # The product of the raw embeddings, scaled afterwards: the unit keys are never formed.
-    s = (z_i @ zall.T) * (r[:m, None] * r[None, :])  # [M, K] cosine similarities
-    s_ij = s[:, m : m + n]
-    l_ij = jnp.where(mask_j[None, :], s_ij / t, _NEG)
-    alpha = jnp.exp(l_ij - jax.nn.logsumexp(l_ij, axis=-1)[:, None])  # 0 on padded frames
-    nrm_j = 1.0 / r[m : m + n]  # |z_j| (with the epsilon): z_j = n_j * nrm_j
+    inv_t = 1.0 / t
+    rs = (_rnorm(z_i), _rnorm(z_j), _rnorm(z_a), _rnorm(z_o))
+    ps = (_nt(z_i, z_i), _nt(z_i, z_j), _nt(z_i, z_a), _nt(z_i, z_o))  # one per partner
+    r_i, r_j = rs[0], rs[1]
+    P_ij = ps[1]
+    iota_n = jnp.arange(n)[None, :]
+    l_ij = jnp.where(mask_j[None, :], _sims(P_ij, r_i, r_j) * inv_t, _NEG)
+    pos = jnp.max(l_ij, axis=-1)  # HIC's positive logit and alpha's shift
+    n_star = jnp.min(jnp.where(l_ij == pos[:, None], iota_n, n), axis=-1)  # first argmax
+    e_ij = jnp.exp(l_ij - pos[:, None])
+    alpha = e_ij / jnp.sum(e_ij, axis=-1)[:, None]  # Eq. 3.7; 0 on padded frames
+    # HIC's denominator, block by block: the j-block's negatives share alpha's exponentials
+    # (shift pos); the other blocks are shifted by their own maximum.
+    zq_ij = jnp.sum(jnp.where(iota_n == n_star[:, None], 0.0, e_ij), axis=-1)
+    q_ii, q_ia, q_io = _hic_logits(ps, rs, mask_i, inv_t)
+    c_r = jnp.maximum(jnp.maximum(jnp.max(q_ii, -1), jnp.max(q_ia, -1)), jnp.max(q_io, -1))
+    z_rest = sum(jnp.sum(jnp.exp(q - c_r[:, None]), axis=-1) for q in (q_ii, q_ia, q_io))
+    a1, a2 = pos + jnp.log(zq_ij), c_r + jnp.log(z_rest)  # a2 is finite: z_rest >= 1
+    mx = jnp.maximum(a1, a2)
+    lse_q = mx + jnp.log(jnp.exp(a1 - mx) + jnp.exp(a2 - mx))
     u = alpha @ z_j  # soft nearest neighbours (Eq. 3.6), unnormalised
-    ru = jax.lax.rsqrt(jnp.sum(u * u, axis=-1) + EPS)  # [M]
-    a = alpha * nrm_j[None, :]
-    w = a @ s_ij.T  # [M, M] = u @ n_i^T
-    rr = ru[:, None] * w  # sim(z_hat[m], z_i[k])
-    tl = jnp.where(mask_i[None, :], rr / t, _NEG)
-    lse_t = jax.nn.logsumexp(tl, axis=-1)
-    p_t = jnp.exp(tl - lse_t[:, None])  # TCC's softmax, reused by the backward
+    ru = jax.lax.rsqrt(jnp.sum(u * u, axis=-1) + EPS)
+    W = _nt(alpha, P_ij)  # [M, M] = u @ z_i^T
+    tl, _ = _tcc_logits(W, ru, r_i, mask_i, inv_t)
+    lse_t = _lse_rows(tl)
+    diag = jnp.sum(jnp.where(jnp.arange(m)[:, None] == jnp.arange(m)[None, :], tl, 0.0), -1)
     fi = mask_i.astype(z_i.dtype)
-    c = 1.0 / jnp.maximum(jnp.sum(fi), 1.0)
-    tcc = jnp.sum((lse_t - jnp.diagonal(tl)) * fi) * c
-    n_star = jnp.argmax(l_ij, axis=-1)
-    pos = jnp.take_along_axis(l_ij, n_star[:, None], axis=-1)[:, 0]
-    keep = jnp.concatenate(
-        [
-            ~jnp.eye(m, dtype=bool) & mask_i[None, :],
-            (jnp.arange(n)[None, :] != n_star[:, None]) & mask_j[None, :],
-            jnp.broadcast_to(jnp.concatenate([mask_i, mask_i])[None, :], (m, 2 * m)),
-        ],
-        axis=-1,
-    )
-    q = jnp.where(keep, s / t, _NEG)
-    lse_q = jax.nn.logsumexp(q, axis=-1)
-    p_q = jnp.exp(q - lse_q[:, None])  # HIC's softmax over the negatives (0 elsewhere)
+    cnt = jnp.sum(fi)
+    c = 1.0 / jnp.maximum(cnt, 1.0)
+    tcc = jnp.sum((lse_t - diag) * fi) * c
     hic = jnp.sum((lse_q - pos) * fi) * c
+    # Monotonic: sum_{m>=2} (MI[m-1] - MI[m]) telescopes to MI[first] - MI[last], two rows.
     k = jnp.cumsum(mask_j.astype(z_j.dtype))
-    mi = jnp.sum(alpha * k[None, :], axis=-1)
     first = jnp.argmax(mask_i)
     last = jnp.max(jnp.where(mask_i, jnp.arange(m), 0))
-    den = jnp.maximum(jnp.sum(fi) - 1.0, 1.0)
-    x = (mi[first] - mi[last]) / den
-    res = (
-        zall,
-        r,
-        s,
-        alpha,
-        a,
-        u,
-        ru,
-        w,
-        rr,
-        p_t,
-        p_q,
-        n_star,
-        k,
-        first,
-        last,
-        den,
-        x,
-        c,
-        fi,
-        mask_i,
-        mask_j,
-        t,
-    )
+    den = jnp.maximum(cnt - 1.0, 1.0)
+    x = (jnp.sum(alpha[first] * k) - jnp.sum(alpha[last] * k)) / den
+    res = (z_i, z_j, z_a, z_o, rs, ps, alpha, u, ru, W, lse_t, lse_q, n_star, k, first, last)
+    res = res + (den, x, c, fi, mask_i, mask_j, t)
     return (tcc, hic, jax.nn.relu(x)), res
 
 
@@ -414,83 +444,68 @@ def _fused_parts(z_i, z_j, z_a, z_o, mask_i, mask_j, t):
 
 
 def _fused_bwd(res, g):
-    (
-        zall,
-        r,
-        s,
-        alpha,
-        a,
-        u,
-        ru,
-        w,
-        rr,
-        p_t,
-        p_q,
-        n_star,
-        k,
-        first,
-        last,
-        den,
-        x,
-        c,
-        fi,
-        mask_i,
-        mask_j,
-        t,
-    ) = res
+    (z_i, z_j, z_a, z_o, rs, ps, alpha, u, ru, W, lse_t, lse_q, n_star, k, first, last) = res[:16]
+    den, x, c, fi, mask_i, mask_j, t = res[16:]
     g_tcc, g_hic, g_mon = g
-    m, n = p_t.shape[0], alpha.shape[1]
-    z_i, z_j = zall[:m], zall[m : m + n]
-    s_ij = s[:, m : m + n]
-    # TCC: d ce[m] / d tl[m, :] = softmax(tl[m]) - e_m; masked columns carry nothing.
+    r_i, r_j, r_a, r_o = rs
+    P_ii, P_ij, P_ia, P_io = ps
+    m, n = P_ij.shape
+    inv_t = 1.0 / t
+    # TCC: d ce[m] / d tl[m, :] = softmax(tl[m]) - e_m, the softmax recomputed from W.
+    tl, rr = _tcc_logits(W, ru, r_i, mask_i, inv_t)
+    eye = (jnp.arange(m)[:, None] == jnp.arange(m)[None, :]).astype(W.dtype)
     dce = (g_tcc * c) * fi
-    d_tl = dce[:, None] * (p_t - jnp.eye(m, dtype=p_t.dtype))
-    g_r = jnp.where(mask_i[None, :], d_tl, 0.0) / t  # cotangent of rr = ru * w
-    d_w = ru[:, None] * g_r
-    d_ru = jnp.sum(g_r * w, axis=-1)  # [M]
-    # w = a @ s_ij^T with a = alpha * |z_j|: both cotangents stay in [M, N].
-    d_a = d_w @ s_ij
-    d_sij_cycle = d_w.T @ a
-    r_j = r[m : m + n]
-    d_alpha = d_a / r_j[None, :]
-    d_nrm_j = jnp.sum(d_a * alpha, axis=0)  # [N], cotangent of |z_j|
-    # ru = rsqrt(|u|^2 + eps), u = alpha @ z_j: d u = -ru^3 d_ru u.
+    p_t = jnp.exp(tl - lse_t[:, None])
+    g_r = jnp.where(mask_i[None, :], dce[:, None] * (p_t - eye), 0.0) * inv_t  # d rr
+    d_W = g_r * ru[:, None] * r_i[None, :]
+    d_ru = jnp.sum(g_r * W * r_i[None, :], axis=-1)  # [M]
+    d_ri_tcc = jnp.sum(g_r * W * ru[:, None], axis=0)  # [M], r_i as the key's norm
+    # W = alpha @ P_ij^T: both cotangents stay in [M, N].
+    d_alpha = d_W @ P_ij
+    d_Pij_cycle = _tn(d_W, alpha)
+    # ru = rsqrt(|u|^2 + eps), u = alpha @ z_j: d u = cu u with cu = -ru^3 d_ru.
     cu = -(ru * ru * ru) * d_ru
-    d_alpha = d_alpha + cu[:, None] * (u @ z_j.T)
-    d_zj_direct = alpha.T @ (cu[:, None] * u)  # (and d_nrm_j, folded in below)
+    d_alpha = d_alpha + cu[:, None] * _nt(u, z_j)
+    d_zj_u = _tn(cu[:, None] * alpha, u)  # alpha^T @ (cu u)
     # Monotonic: relu((MI[first] - MI[last]) / den), MI = alpha @ k.
     dx = g_mon * (x > 0).astype(x.dtype) / den
     d_mi = jnp.zeros((m,), x.dtype).at[first].add(dx).at[last].add(-dx)
     d_alpha = d_alpha + d_mi[:, None] * k[None, :]
-    # Softmax alpha over the real frames of j.
+    # Softmax alpha over the real frames of j; HIC's logsumexp minus its positive at n*.
     d_lij = alpha * (d_alpha - jnp.sum(alpha * d_alpha, axis=-1, keepdims=True))
-    d_lij = jnp.where(mask_j[None, :], d_lij, 0.0)
-    # HIC: logsumexp over the kept negatives minus the positive logit at n*.
     dl = (g_hic * c) * fi
-    is_pos = (jnp.arange(n)[None, :] == n_star[:, None]) & mask_j[None, :]
-    d_lij = d_lij - jnp.where(is_pos, dl[:, None], 0.0)
-    d_q = dl[:, None] * p_q
-    # Every logit is (product) / t.
-    d_t = -((jnp.sum(d_q * s) + jnp.sum(d_lij * s_ij)) / t + jnp.sum(g_r * rr)) / t
-    d_s = (
-        jnp.concatenate(
-            [d_q[:, :m], d_q[:, m : m + n] + d_lij + t * d_sij_cycle, d_q[:, m + n :]], axis=1
-        )
-        / t
+    is_pos = jnp.arange(n)[None, :] == n_star[:, None]
+    s_ij = _sims(P_ij, r_i, r_j)
+    l_ij = jnp.where(mask_j[None, :], s_ij * inv_t, _NEG)
+    p_ij = jnp.where(is_pos, 0.0, jnp.exp(l_ij - lse_q[:, None]))  # HIC's softmax, j-block
+    d_sij = jnp.where(mask_j[None, :], dl[:, None] * (p_ij - is_pos) + d_lij, 0.0) * inv_t
+    q_ii, q_ia, q_io = _hic_logits(ps, rs, mask_i, inv_t)
+    d_sii, d_sia, d_sio = (
+        dl[:, None] * jnp.exp(q - lse_q[:, None]) * inv_t for q in (q_ii, q_ia, q_io)
     )
-    # s = (z_i @ zall^T) * r_i r^T, r = rsqrt(|z|^2 + eps), z_i = zall[:m]: the raw product's
-    # cotangent is d_s scaled; through r, d z[k] gets -r[k]^2 (sum of d_s * s over the products
-    # z[k] takes part in) z[k]: as a key (column sums) and, for frames of i, as a query (rows).
-    ds_s = d_s * s
-    e = jnp.sum(ds_s, axis=0).at[:m].add(jnp.sum(ds_s, axis=1))  # [K]
-    coef = -(r * r) * e  # [K]
-    coef = coef.at[m : m + n].add(d_nrm_j * r_j)  # |z_j| = 1 / r_j in the cycle back
-    d_raw = d_s * (r[:m, None] * r[None, :])
-    d_key = d_raw.T @ z_i  # [K, D], every key's cotangent, the rows of i included
-    d_zi = d_raw @ zall + d_key[:m] + coef[:m, None] * z_i
-    d_rest = d_key[m:] + coef[m:, None] * zall[m:]
-    d_zj = d_rest[:n] + d_zj_direct
-    d_za, d_zo = d_rest[n : n + m], d_rest[n + m :]
+    # s_X = P_X r_i r_X^T, r = rsqrt(|z|^2 + eps): through r, d z_X[c] gets -r_X[c]^2 (the sum
+    # of d_s * s over the products row c of z_X takes part in) z_X[c]: as a key (column sums)
+    # and, for z_i, as the query (row sums) and as TCC's key (d_ri_tcc).
+    e_ii = d_sii * _sims(P_ii, r_i, r_i)
+    e_ij = d_sij * s_ij
+    e_ia = d_sia * _sims(P_ia, r_i, r_a)
+    e_io = d_sio * _sims(P_io, r_i, r_o)
+    row = sum(jnp.sum(e, axis=-1) for e in (e_ii, e_ij, e_ia, e_io))
+    coef_i = -(r_i * r_i) * (jnp.sum(e_ii, axis=0) + row) - (r_i * r_i * r_i) * d_ri_tcc
+    # Every logit is (similarity) / t.
+    d_t = -(jnp.sum(row) + jnp.sum(g_r * rr)) * inv_t
+    d_Pii = _sims(d_sii, r_i, r_i)
+    d_Pij = _sims(d_sij, r_i, r_j) + d_Pij_cycle
+    d_Pia = _sims(d_sia, r_i, r_a)
+    d_Pio = _sims(d_sio, r_i, r_o)
+    d_zi = (d_Pii + d_Pii.T) @ z_i + d_Pij @ z_j + d_Pia @ z_a + d_Pio @ z_o
+    d_zi = d_zi + coef_i[:, None] * z_i
+    # The keys' cotangents in one product: the [M, N + 2M] cotangent is written once by the
+    # fusion that computes it (a concatenation of computed values, not of inputs).
+    d_keys = _tn(jnp.concatenate([d_Pij, d_Pia, d_Pio], axis=1), z_i)  # [N + 2M, D]
+    d_zj = d_keys[:n] + d_zj_u - ((r_j * r_j) * jnp.sum(e_ij, axis=0))[:, None] * z_j
+    d_za = d_keys[n : n + m] - ((r_a * r_a) * jnp.sum(e_ia, axis=0))[:, None] * z_a
+    d_zo = d_keys[n + m :] - ((r_o * r_o) * jnp.sum(e_io, axis=0))[:, None] * z_o
     return d_zi, d_zj, d_za, d_zo, None, None, d_t.astype(t.dtype)
 
 

@@ -210,12 +210,16 @@ def test_zero_vectors_finite():
 
 
 def test_total_shares_one_similarity_product():
-    # total_loss lowers to three matrix products: one similarity product of z_i against all
-    # keys, alpha @ z_j (soft neighbours), z_hat @ z_i^T; the matching index is a reduction.
+    # The forward shares its similarity products among the three losses. autodiff: three
+    # matrix products (z_i against all keys at once, alpha @ z_j, z_hat @ z_i^T); fused: one
+    # product of z_i with each of its four partners (no concatenated copy of the inputs) and
+    # two of alpha (alpha @ z_j, the cycle back alpha @ P_ij^T); the matching index is a
+    # reduction in both.
     rng = np.random.default_rng(7)
     z = [jnp.asarray(rng.normal(size=(k, 8)), jnp.float32) for k in (6, 5, 6, 6)]
-    hlo = jax.jit(lambda *a: losses.total_loss(*a)[0]).lower(*z).as_text()
-    assert hlo.count("stablehlo.dot_general") == 3
+    for impl, count in (("autodiff", 3), ("fused", 6)):
+        hlo = jax.jit(lambda *a, impl=impl: losses.total_loss(*a, impl=impl)[0]).lower(*z)
+        assert hlo.as_text().count("stablehlo.dot_general") == count, impl
 
 
 def _ref_total(zi, zj, za, zo, t, w=(0.3, 0.6, 0.01)):
