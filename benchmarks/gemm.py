@@ -6,18 +6,20 @@ N of j, K = M + N + 2M keys, D = 128). `impl="fused"` (`cia_jax.align.losses`, t
 
 | pass | product | shape (per pair) |
 |---|---|---|
-| fwd | `s = (z_i @ zall^T) * r_i r^T` | `[M, D] x [D, K]` |
+| fwd | `P_X = z_i @ z_X^T`, one per partner X in {i, j, a, o} | `[M, D] x [D, M or N]` (K columns in all) |
 | fwd | `u = alpha @ z_j` | `[M, N] x [N, D]` |
-| fwd | `w = (alpha |z_j|) @ s_ij^T` (the cycle back, through `s`) | `[M, N] x [N, M]` |
-| bwd | `d_a = d_w @ s_ij` | `[M, M] x [M, N]` |
-| bwd | `d_s_ij += d_w^T @ a` | `[M, M] x [M, N]` |
-| bwd | `v = u @ z_j^T` (through `|u|`) | `[M, D] x [D, N]` |
-| bwd | `d z_j += alpha^T @ d_u` (through `|u|`) | `[N, M] x [M, D]` |
-| bwd | `d z_i = d_raw @ zall` (queries) | `[M, K] x [K, D]` |
-| bwd | `d zall = d_raw^T @ z_i` (keys) | `[K, M] x [M, D]` |
+| fwd | `W = alpha @ P_ij^T` (the cycle back, through the similarities) | `[M, N] x [N, M]` |
+| bwd | `d_alpha = d_W @ P_ij` | `[M, M] x [M, N]` |
+| bwd | `d_P_ij += d_W^T @ alpha` | `[M, M] x [M, N]` |
+| bwd | `V = u @ z_j^T` (through `|u|`) | `[M, D] x [D, N]` |
+| bwd | `d z_j += (cu alpha)^T @ u` (through `|u|`) | `[N, M] x [M, D]` |
+| bwd | `d z_i = (d_P_ii + d_P_ii^T) @ z_i + sum_X d_P_X @ z_X` (queries, four parts) | `[M, K] x [K, D]` |
+| bwd | `d z_{j,a,o} = [d_P_ij, d_P_ia, d_P_io]^T @ z_i` (keys) | `[K - M, M] x [M, D]` |
 
-`products(m, n, variant)` also lists the kernel before issue #21 (`"fused_old"`: the cycle back
-as `z_hat @ z_i_n^T`, D deep, whose backward is two more D-wide products) and JAX autodiff's
+`products(m, n, variant)` also lists the first kernel of issue #21 (`"fused_v1"`, 2026-12-17:
+one product against the concatenated keys, and the symmetric block's key side as its own
+product), the kernel before issue #21 (`"fused_old"`: the cycle back as `z_hat @ z_i_n^T`, D
+deep, whose backward is two more D-wide products) and JAX autodiff's
 (`"autodiff"`: two backward products per forward product). This script times each product of
 one variant batched over B (JAX: `einsum` under `jit`; torch: `bmm`; numpy: `matmul`, its
 BLAS) in interleaved rounds in one process, and the same flops as ONE GEMM in JAX
@@ -41,14 +43,32 @@ from benchmarks import common
 D = 128
 
 
-VARIANTS = ("fused", "fused_old", "autodiff")
+VARIANTS = ("fused", "fused_v1", "fused_old", "autodiff")
 
 
 def products(m: int, n: int, variant: str = "fused", d: int = D) -> list[tuple[str, int, int, int]]:
     """`(name, rows, inner, cols)` of the GEMMs of one pair of a `total_loss` variant."""
     k = m + n + 2 * m
-    fwd = [("fwd s", m, d, k), ("fwd u", m, n, d)]
     if variant == "fused":
+        return [
+            ("fwd P_ii", m, d, m),
+            ("fwd P_ij", m, d, n),
+            ("fwd P_ia", m, d, m),
+            ("fwd P_io", m, d, m),
+            ("fwd u", m, n, d),
+            ("fwd W", m, n, m),
+            ("bwd d_alpha", m, m, n),
+            ("bwd d_Pij", m, m, n),
+            ("bwd V", m, d, n),
+            ("bwd d_zj", n, m, d),
+            ("bwd d_zi(ii)", m, m, d),
+            ("bwd d_zi(ij)", m, n, d),
+            ("bwd d_zi(ia)", m, m, d),
+            ("bwd d_zi(io)", m, m, d),
+            ("bwd d_keys", k - m, m, d),
+        ]
+    fwd = [("fwd s", m, d, k), ("fwd u", m, n, d)]
+    if variant == "fused_v1":
         return fwd + [
             ("fwd w", m, n, m),
             ("bwd d_a", m, m, n),

@@ -170,8 +170,10 @@ def test_gemm_flop_counts_of_the_variants():
         "autodiff": 3 * fwd_old,
         "fused_old": fwd_old
         + 2 * (m * m * d + m * d * n + n * m * d + m * (k + m) * d + (k - m) * m * d),
-        "fused": 2 * (m * d * k + m * n * d + m * n * m)
+        "fused_v1": 2 * (m * d * k + m * n * d + m * n * m)
         + 2 * (2 * m * m * n + m * d * n + n * m * d + m * k * d + k * m * d),
+        "fused": 2 * (m * d * k + m * n * d + m * n * m)
+        + 2 * (2 * m * m * n + m * d * n + n * m * d + m * k * d + (k - m) * m * d),
     }
     for variant, flops in want.items():
         assert gemm.flops(m, n, variant, d) == flops, variant
