@@ -161,11 +161,21 @@ def device_info() -> dict:
         "allocator": dict(_ALLOCATOR),
         "cpu_vector_isa": vector_isa(cpu_flags())["isa"],
     }
+    # "AMD EPYC" names several CPU kinds (an AVX2 and an AVX-512 one were lent): the family
+    # and model tell them apart.
+    first: dict[str, str] = {}
     with contextlib.suppress(OSError), open("/proc/cpuinfo") as f:
         for line in f:
-            if line.startswith("model name"):
-                info["cpu"] = line.split(":")[1].strip()
+            if not line.strip():  # the end of the first processor's block
                 break
+            key, _, value = line.partition(":")
+            first.setdefault(key.strip(), value.strip())
+    for key, name in (("model name", "cpu"), ("cpu family", "cpu_family"), ("model", "cpu_model")):
+        if key in first:
+            info[name] = first[key]
+    # Settings that change what the kernels run (ISA caps, thread counts), where set.
+    prefixes = ("XLA_FLAGS", "ATEN_CPU_CAPABILITY", "ONEDNN_", "OPENBLAS_", "OMP_", "MKL_")
+    info["env"] = {k: v for k, v in sorted(os.environ.items()) if k.startswith(prefixes)}
     try:
         import torch
 

@@ -1,5 +1,5 @@
 """The three self-supervised alignment losses of IAAformer (Sec. 3.2.2) and their weighted sum
-(about 430 lines because each loss's reference form and the fused total that shares their
+(about 510 lines because each loss's reference form and the fused total that shares their
 products stay side by side, where the oracle tests hold one against the other).
 
 Every function takes ONE pair of embedding sequences, `z_i: [M, D]` and `z_j: [N, D]`, and
@@ -268,10 +268,9 @@ def total_loss(
 ) -> tuple[jax.Array, dict[str, jax.Array]]:
     """Eq. total-loss: `g_tcc L_tcc + g_hic L_hic + g_mon L_mon`, sharing one similarity pass.
 
-    The embeddings are normalised once and all similarity blocks come from a single matrix
-    product (`pair_sims`); `alpha` is computed once and gives both the soft nearest neighbours
-    of TCC (`alpha @ z_j`) and the matching index of the monotonic loss (a fused reduction), so
-    the forward pass takes three matrix products.
+    The embeddings are normalised once and every similarity block is computed once and read
+    by all three losses; `alpha` is computed once and gives both the soft nearest neighbours
+    of TCC (`alpha @ z_j`) and the matching index of the monotonic loss (a fused reduction).
 
     Args:
       z_i, z_j, z_action_aug, z_object_aug, temperature, mask_i, mask_j: as in `hic_loss`
@@ -279,12 +278,14 @@ def total_loss(
       weights: `(gamma_tcc, gamma_hic, gamma_mon)`; the paper's 0.3 / 0.6 / 0.01.
       impl: how the gradient is computed; the values are the same. `"autodiff"`: JAX's
         reverse mode through the forward pass (`pair_sims` and the `*_from_sims` functions;
-        also supports forward mode: `jvp`, `jacfwd`, Hessians). `"fused"`: one forward that
-        saves its softmaxes and a hand-derived backward (`jax.custom_vjp`), with the cycle
-        of TCC taken back through the similarity matrix and the normalisation folded into
-        the similarity product (nine products per pair, listed above `_fused_fwd`); reverse
-        mode only. `"auto"`: the one measured faster on the default backend, from the table
-        `AUTO_IMPL` (`auto_impl`).
+        also supports forward mode: `jvp`, `jacfwd`, Hessians; three forward products: one
+        against the concatenated keys, `alpha @ z_j`, `z_hat @ z_i^T`). `"fused"`: a forward
+        with one product of `z_i` per partner sequence and a hand-derived backward
+        (`jax.custom_vjp`) that recomputes the softmaxes from the saved products and
+        log-sum-exps, with the cycle of TCC taken back through the similarity matrix and
+        the normalisation folded into the elementwise work around the products (6 + 9
+        products per pair, listed above `_fused_fwd`); reverse mode only. `"auto"`: the one
+        measured faster on the default backend, from the table `AUTO_IMPL` (`auto_impl`).
 
     Returns:
       `(loss, {"tcc": ..., "hic": ..., "mon": ..., "total": ...})`, all scalars.

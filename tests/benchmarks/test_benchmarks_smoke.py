@@ -6,6 +6,8 @@ the timings compare different things; the torch part is skipped when torch is ab
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -147,6 +149,11 @@ def test_gpu_rows_run_on_the_cpu_at_tiny_sizes(tmp_path, capsys):
         r["B"] == 2 and r["M"] == 4 and r["jax_compiles_while_timing"] == 0 for r in payload["rows"]
     )
     assert payload["peaks"]["vector_isa"]["isa"] == payload["device"]["cpu_vector_isa"]
+    # The CPU kind (family, model) and the ISA / thread settings in force are recorded.
+    assert isinstance(payload["device"]["env"], dict)
+    assert {"cpu_family", "cpu_model"} <= set(payload["device"]) or not Path(
+        "/proc/cpuinfo"
+    ).exists()
     assert (tmp_path / "losses_cpu_gpu_grid.json").exists()
     sizes = {(b, m) for _, _, b, m, _, _ in bench_losses.gpu_rows()}
     assert sizes == {(4096, 64), (4096, 128), (16384, 64), (16384, 128)}
