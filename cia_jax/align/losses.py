@@ -238,9 +238,11 @@ AUTO_IMPL = {
     # backend: (impl, the measurement behind the choice)
     "cpu": (
         "fused",
-        "AMD EPYC, AVX2, two quiet cores, 2026-12-17 05:31 UTC, B = 64, "
-        "M = N = 64, fwd+bwd: fused 31.1 ms, autodiff 36.0 ms (1.16x; M = 32: 1.15x, "
-        "M = 128: 0.94x, B = 1: 1.16x); one core under load: 78.4 vs 85.1 ms (1.08x)",
+        "AMD EPYC Zen 5 (AVX-512), two cores shared with other jobs (load 5-6), "
+        "2026-12-19 05:33 UTC, B = 64, M = N = 64, fwd+bwd: fused 16.3 ms, autodiff "
+        "23.9 ms (1.46x; M = 32: 1.50x, M = 128: 1.19x, B = 1: 1.14x); one core "
+        "(taskset): 24.9 vs 35.3 ms (1.42x). The previous fused kernel on the AVX2 EPYC, "
+        "two quiet cores, 2026-12-17: 31.1 vs 36.0 ms (1.16x)",
     ),
     "gpu": (
         "autodiff",
