@@ -503,8 +503,8 @@ def _fused_bwd(res, g):
     d_Pio = _sims(d_sio, r_i, r_o)
     d_zi = (d_Pii + d_Pii.T) @ z_i + d_Pij @ z_j + d_Pia @ z_a + d_Pio @ z_o
     d_zi = d_zi + coef_i[:, None] * z_i
-    # The keys' cotangents in one product: the [M, N + 2M] cotangent is written once by the
-    # fusion that computes it (a concatenation of computed values, not of inputs).
+    # The keys' cotangents in one product of the [M, N + 2M] cotangent (XLA:CPU copies the
+    # three blocks into it, 3 MiB at B = 64; three separate products measured no faster).
     d_keys = _tn(jnp.concatenate([d_Pij, d_Pia, d_Pio], axis=1), z_i)  # [N + 2M, D]
     d_zj = d_keys[:n] + d_zj_u - ((r_j * r_j) * jnp.sum(e_ij, axis=0))[:, None] * z_j
     d_za = d_keys[n : n + m] - ((r_a * r_a) * jnp.sum(e_ia, axis=0))[:, None] * z_a
