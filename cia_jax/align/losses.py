@@ -338,9 +338,9 @@ def total_loss(
 # `sim(z_hat[m], z_i[k]) = |u_m|^-1 r_i[k] W[m, k]`. The unit vectors are never formed: the
 # raw products are scaled inside the elementwise fusions that read them.
 #
-# What makes it fast on a CPU is memory traffic, not flops (`benchmarks/README.md`): the
-# inputs are never concatenated (a `[K, D]` copy per pair, in and out, was the largest cost
-# of the earlier kernel), no `[M, K]` array but the products is written by the forward (the
+# What made it faster on a CPU is less memory traffic, not fewer flops (`benchmarks/README.md`):
+# the inputs are never concatenated (the earlier kernel copied them into `[K, D]` twice a
+# step), no `[M, K]` array but the products is written by the forward (the
 # backward recomputes HIC's and TCC's softmaxes from the products and the saved
 # log-sum-exps inside the fusions that consume them), masks are `where`s on iota comparisons
 # fused into their consumers (no boolean arrays materialised), and the HIC denominator is
