@@ -1,5 +1,5 @@
 """Per-task configs (`get_config(task, quick)`), flax-examples style: one frozen, nested record.
-About 410 lines because every setting, its flag, its help text and its check live here once.
+About 440 lines because every setting, its flag, its help text and its check live here once.
 
 `RunConfig` holds every setting of `python -m experiments.run TASK`, each under one name in one
 sub-config, with one default: `data`, `align`, `gan`, `sim`, `adapt` (the library's own
