@@ -15,6 +15,9 @@ os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", os.path.expanduser("~/.cache/
 import jax  # noqa: E402
 
 jax.config.update("jax_compilation_cache_dir", None)
+# Nor does it compute cache keys: with `jax_enable_compilation_cache` on (JAX's default) every
+# compile serialises its module to hash it even when no cache folder is set, work for nothing.
+jax.config.update("jax_enable_compilation_cache", False)
 
 import pytest  # noqa: E402
 from jax._src import compilation_cache as _compilation_cache  # noqa: E402

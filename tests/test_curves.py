@@ -1,10 +1,20 @@
 """TrajGAN's training curves through the host callback: one record per chunk with the chunk's
-losses, MMD on schedule, and a resumed run replaces what came after its checkpoint."""
+losses, MMD on schedule, and a resumed run replaces what came after its checkpoint.
+
+The check runs in a fresh interpreter (`python -m tests.test_curves DIR`): it compiles the
+TrajGAN training chunk, the largest program the suite compiles in-process, and late in a
+long-lived xdist worker (hundreds of tests, thousands of executables) jaxlib 0.10.2's XLA:CPU
+compiler crashed with a segmentation fault inside that compile (2026-12-20, fresh machine,
+`make test`; the same compile passes alone), which takes the worker down and fails the run.
+"""
 
 from __future__ import annotations
 
 import dataclasses
 import json
+import subprocess
+import sys
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -17,6 +27,15 @@ from tests.trajgan.trajgan_fixture import dataset
 
 
 def test_trajgan_curves_per_chunk_and_after_resume(tmp_path):
+    subprocess.run(
+        [sys.executable, "-m", "tests.test_curves", str(tmp_path)],
+        check=True,
+        cwd=Path(__file__).resolve().parents[1],
+        timeout=900,
+    )
+
+
+def check_curves(tmp_path: Path) -> None:
     data = jnp.asarray(dataset(64, 0)[0])
     cfg = dataclasses.replace(TrajGANConfig.quick(num_steps=400), chunk=200, checkpoint_every=1)
     path = tmp_path / "trajgan" / "metrics.jsonl"
@@ -45,3 +64,7 @@ def test_trajgan_curves_per_chunk_and_after_resume(tmp_path):
     assert rows[2]["loss"]["d_loss"] != 99.0 and "mmd" in rows[2]  # the last step has MMD
     series = curves.read_series(tmp_path)
     assert [s for s, _ in series["trajgan/loss/g_loss"]] == [200, 400, 600]
+
+
+if __name__ == "__main__":
+    check_curves(Path(sys.argv[1]))
