@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import functools
 import itertools
 import sys
 import time
@@ -160,8 +161,13 @@ def _to_np(x) -> np.ndarray:
     return np.asarray(jnp.asarray(x, jnp.float32))
 
 
-def _check(name, mode, dtype, jax_out, torch_out) -> float:
-    """Asserts JAX and torch agree; returns the max abs difference of the losses."""
+def _check(name, mode, dtype, jax_out, torch_out, precision="default") -> float:
+    """Asserts JAX and torch agree; returns the max abs difference of the losses.
+
+    TF32 rows (`precision="tf32"`, float32 storage, 10-bit mantissa products in both
+    frameworks, rounded differently) get a tolerance of their own: on an H200 the two
+    frameworks' TF32 gradients differed by up to 4.5e-3 where fp32's 2e-4 was asked
+    (2026-12-20), which is TF32's rounding, not a wrong gradient."""
     if mode == "fwd":
         a, b = _to_np(jax_out), _to_np(torch_out)
         pairs = [(a, b)]
@@ -170,6 +176,8 @@ def _check(name, mode, dtype, jax_out, torch_out) -> float:
         pairs = [(_to_np(val), _to_np(torch_out[0]))]
         pairs += [(_to_np(g), _to_np(h)) for g, h in zip(grads, torch_out[1:], strict=True)]
     tol = {"float32": (2e-3, 2e-4), "bfloat16": (1e-1, 5e-2)}[dtype]  # (rtol, atol)
+    if precision == "tf32":
+        tol = (2e-2, 1e-2)
     if dtype == "bfloat16":  # compare batch means: bf16 rounding moves argmaxes and ties
         pairs = [(np.mean(a), np.mean(b)) for a, b in pairs[:1]]
     for k, (a, b) in enumerate(pairs):
@@ -226,11 +234,12 @@ def bench_one(
     }
     if torch_ok:
         timpls, touts = _torch_impls(name, mode, xs, device, dtype, compile_it)
-        row["max_abs_diff_vs_torch"] = _check(name, mode, dtype, jout, touts["torch_eager"][0])
+        check = functools.partial(_check, name, mode, dtype, precision=precision)
+        row["max_abs_diff_vs_torch"] = check(jout, touts["torch_eager"][0])
         for label in [k for k in impls if k.startswith("jax_")]:
-            _check(name, mode, dtype, impls[label][0](), touts["torch_eager"][0])
+            check(impls[label][0](), touts["torch_eager"][0])
         if "torch_compile" in touts:
-            _check(name, mode, dtype, jout, touts["torch_compile"][0])
+            check(jout, touts["torch_compile"][0])
             row["torch_compile_first_calls_s"] = touts["torch_compile"][1]
         impls.update(timpls)
     if numpy_it and mode == "fwd":

@@ -238,16 +238,16 @@ AUTO_IMPL = {
     # backend: (impl, the measurement behind the choice)
     "cpu": (
         "fused",
-        "AMD EPYC Zen 5 (AVX-512), two cores shared with other jobs (load 5-6), "
-        "2026-12-19 05:33 UTC, B = 64, M = N = 64, fwd+bwd: fused 16.3 ms, autodiff "
-        "23.9 ms (1.46x; M = 32: 1.50x, M = 128: 1.19x, B = 1: 1.14x); one core "
-        "(taskset): 24.9 vs 35.3 ms (1.42x). The previous fused kernel on the AVX2 EPYC, "
-        "two quiet cores, 2026-12-17: 31.1 vs 36.0 ms (1.16x)",
+        "AMD EPYC Zen 3 (AVX2), two quiet cores, 2026-12-20 03:07 / 03:09 UTC, B = 64, "
+        "M = N = 64, fwd+bwd: fused 29.4 / 23.5 ms, autodiff 1.46x / 1.48x slower (M = 32: "
+        "1.74x, M = 128: 1.25-1.31x, B = 1: 1.09-1.13x); AMD EPYC Zen 5 (AVX-512), two cores "
+        "shared with other jobs, 2026-12-19: fused 16.3 ms, autodiff 23.9 ms (1.46x)",
     ),
     "gpu": (
-        "autodiff",
-        "unmeasured for the current fused kernel: the last GPU measurement "
-        "(H100, 2026-12-13, autodiff of the previous kernel) predates it",
+        "fused",
+        "NVIDIA H200, 2026-12-20 02:58 UTC, B = 4096, fwd+bwd: fp32 (precision highest) "
+        "M = N = 64 fused 3.83 ms, autodiff 4.59 ms (1.20x); M = N = 128 12.99 vs 13.53 ms "
+        "(1.04x); bf16 M = 64 1.68 vs 2.06 ms (1.23x), M = 128 4.55 vs 4.94 ms (1.09x)",
     ),
 }
 
