@@ -161,17 +161,6 @@ def plot_alignment(cfg, workdir: Path, val_videos, path: Path) -> None:
     plt.close(fig)
 
 
-def _enable_compilation_cache() -> None:
-    """Seeds differ only in PRNG keys, so their programs are identical: reuse compilations."""
-    import os
-
-    import jax
-
-    path = os.environ.get("JAX_COMPILATION_CACHE_DIR", os.path.expanduser("~/.cache/cia_jax_xla"))
-    jax.config.update("jax_compilation_cache_dir", path)
-    jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
-
-
 def main(argv=None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("task")
@@ -184,7 +173,10 @@ def main(argv=None) -> dict:
     ap.add_argument("--methods", default=",".join(ALL_METHODS))
     ap.add_argument("--set", action="append", help="TrainConfig override: [model.|aug.]field=value")
     args = ap.parse_args(argv)
-    _enable_compilation_cache()
+    from experiments.pipeline import enable_compilation_cache
+
+    # Seeds differ only in PRNG keys, so their programs are identical: reuse compilations.
+    enable_compilation_cache()
     try:
         task = check_task(args.task)
         methods = [peers.get_method(m).name for m in args.methods.split(",") if m]
