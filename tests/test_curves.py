@@ -2,10 +2,10 @@
 losses, MMD on schedule, and a resumed run replaces what came after its checkpoint.
 
 The check runs in a fresh interpreter (`python -m tests.test_curves DIR`): it compiles the
-TrajGAN training chunk, the largest program the suite compiles in-process, and late in a
-long-lived xdist worker (hundreds of tests, thousands of executables) jaxlib 0.10.2's XLA:CPU
-compiler crashed with a segmentation fault inside that compile (2026-12-20, fresh machine,
-`make test`; the same compile passes alone), which takes the worker down and fails the run.
+TrajGAN training chunk, and late in a long-lived xdist worker (after hundreds of tests)
+jaxlib 0.10.2's XLA:CPU compiler crashed with a segmentation fault inside that compile
+(2026-12-20, fresh machine, `make test`; the same test passes alone), which takes the worker
+down and fails the run.
 """
 
 from __future__ import annotations

@@ -240,7 +240,7 @@ AUTO_IMPL = {
         "fused",
         "AMD EPYC Zen 3 (AVX2), two quiet cores, 2026-12-20 03:07 / 03:09 UTC, B = 64, "
         "M = N = 64, fwd+bwd: fused 29.4 / 23.5 ms, autodiff 1.46x / 1.48x slower (M = 32: "
-        "1.74x, M = 128: 1.25-1.31x, B = 1: 1.09-1.13x); AMD EPYC Zen 5 (AVX-512), two cores "
+        "1.74-1.76x, M = 128: 1.25-1.31x, B = 1: 1.09-1.13x); AMD EPYC Zen 5 (AVX-512), two cores "
         "shared with other jobs, 2026-12-19: fused 16.3 ms, autodiff 23.9 ms (1.46x)",
     ),
     "gpu": (
