@@ -44,7 +44,7 @@ def spd_solve(a: jax.Array, b: jax.Array) -> jax.Array:
 
     The DLS normal matrix `J_w J_w^T + damping^2 I` is SPD (damping > 0). `jnp.linalg.solve`
     lowers on the CPU to a LAPACK LU custom call per 6x6 system, which a `vmap` over thousands
-    of them (64 candidates x 33 start seeds x 80 iterations in the start-branch search) runs
+    of them (64 candidates x 9 start candidates x 64 tracked rows in the start-branch search) runs
     one matrix at a time; this unrolled form is elementwise over the batch and fuses with the
     rest of the iteration (the feasible plans of 64 grasp candidates: 1.58 s -> 0.95 s here).
     Equal to `jnp.linalg.solve` to float32 rounding (`tests/kinematics/test_ik.py`).

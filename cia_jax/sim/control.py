@@ -16,7 +16,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from cia_jax.kinematics import ik, rm65
+from cia_jax.kinematics import branches, ik, rm65
 from cia_jax.kinematics.rotations import axis_angle_to_matrix, matrix_to_axis_angle
 
 DAMPING = 0.03  # DLS damping lambda (metres / radians)
@@ -99,8 +99,11 @@ def _pick(sols: jax.Array, cost: jax.Array, tie: jax.Array) -> jax.Array:
 # equally well (measured on a generated grasp: five branches within 4e-5 m of each other), and
 # any continuous tie-break between them (distance to the limits, to the current joints) is
 # decided by float32 rounding, which differs between CPUs and XLA builds. The margin is far
-# above that noise (~1e-6 m) and far below a branch that really tracks worse (>= 1 cm).
-START_TIE_MARGIN = 1e-3
+# above that noise (~1e-6 m) and below a branch that really tracks worse (>= 1 cm). It is
+# 5 mm, not less, because tracking is kinematics only: on the scripted close_fridge reference
+# of layout 1001 a shoulder-back branch tracks 3 mm better than the home seed's and then fails
+# the task in the physics, where the arm meets the scene (tests/sim/test_rollout.py).
+START_TIE_MARGIN = 5e-3
 
 
 def first_within_margin(cost: jax.Array, margin: float = START_TIE_MARGIN) -> jax.Array:
@@ -122,26 +125,44 @@ def track(q0: jax.Array, traj: jax.Array, dt: float, iters: int = IK_ITERS) -> j
     return jax.lax.scan(step, jnp.asarray(q0, jnp.float32), traj)[1]
 
 
+START_REFINE_ITERS = 20  # DLS iterations polishing each closed-form branch (clipped to limits)
+
+
+def start_candidates(pose: jax.Array, seeds: jax.Array, iters: int = 80) -> jax.Array:
+    """`[S + 8, 6]` IK solutions of the tcp pose `pose [>=6]` the start branch is chosen from,
+    in a fixed order: the DLS solution (`iters` iterations) from each of `seeds [S, 6]`, then
+    the eight closed-form branches (`kinematics.branches.ik_branches`), each clipped into the
+    limits and polished by `START_REFINE_ITERS` DLS iterations (which also pulls a pose out of
+    reach to the controller's least-squares fit)."""
+    pose = jnp.asarray(pose, jnp.float32)
+    from_seeds = jax.vmap(lambda s: pose_ik(s, pose, iters))(jnp.asarray(seeds, jnp.float32))
+    closed = branches.ik_branches(pose[:3], axis_angle_to_matrix(pose[3:6]))
+    polished = jax.vmap(lambda q: pose_ik(clamp_joints(q), pose, START_REFINE_ITERS))(closed)
+    return jnp.concatenate([from_seeds, polished])
+
+
 def start_joints(traj: jax.Array, seeds: jax.Array, dt: float, iters: int = 80) -> jax.Array:
     """`[6]` start joints for `traj [T, >=6]`: the IK solution of its first row from which the
     speed-limited controller (`track` at period `dt`) follows the whole trajectory best.
 
-    A first pose has up to eight IK branches (elbow, wrist, shoulder; joint 6 also repeats
+    A first pose has up to eight IK branches (shoulder, elbow, wrist; joint 6 also repeats
     every 360 deg), and the branch that fits frame 0 best can be pinned at a joint limit a few
     rows later while another one follows every row (seen on generated grasps: 17 cm of
-    tracking error on one branch, none on the other). Each seed's solution of frame 0 is
-    tracked through the trajectory; the one with the least mean tracking error (position in
-    metres plus `ROT_WEIGHT` x rotation in radians) wins. Ties within `START_TIE_MARGIN` go to
-    the first seed in the order of `seeds` (`first_within_margin`), never to a continuous
-    score, so the choice does not flip with float32 rounding.
+    tracking error on one branch, none on the other). Every candidate of `start_candidates`
+    (the DLS solutions from `seeds`, then the eight closed-form branches) is tracked through
+    the trajectory; the one with the least mean tracking error (position in metres plus
+    `ROT_WEIGHT` x rotation in radians) wins. Ties within `START_TIE_MARGIN` go to the first
+    candidate in that fixed order (`first_within_margin`), never to a continuous score, so the
+    choice does not flip with float32 rounding, and a seed passed first (the home joints, a
+    real arm's current joints) wins among equally good branches.
 
     This is the one place a start branch is chosen. The planner (`adapt.feasible`) chooses it
     once per trajectory and carries it with the plan; the rollouts and the adapters start from
     the carried joints and call this only for a trajectory that comes without them.
     """
     traj = jnp.asarray(traj, jnp.float32)
-    sols = jax.vmap(lambda s: pose_ik(s, traj[0, :6], iters))(jnp.asarray(seeds, jnp.float32))
-    paths = jax.vmap(lambda q0: track(q0, traj, dt))(sols)  # [S, T, 6]
+    sols = start_candidates(traj[0, :6], seeds, iters)
+    paths = jax.vmap(lambda q0: track(q0, traj, dt))(sols)  # [S + 8, T, 6]
     err = jax.vmap(jax.vmap(pose_error, in_axes=(0, 0)), in_axes=(0, None))(paths, traj[:, :6])
     cost = jnp.mean(
         jnp.linalg.norm(err[..., :3], axis=-1)

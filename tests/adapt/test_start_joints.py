@@ -33,35 +33,47 @@ GEN = np.asarray(
 )
 
 
+_fk = jax.jit(jax.vmap(rm65.tcp_pose_in_origin))
+
+
 def _tracking_error(qs: np.ndarray, traj: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Per-row position (metres) and rotation (radians) error of joints `qs` against `traj`."""
-    pe, re = [], []
-    for q, row in zip(qs, traj, strict=True):
-        p, r = (np.asarray(x, np.float64) for x in rm65.tcp_pose_in_origin(jnp.asarray(q)))
-        pe.append(np.linalg.norm(p - row[:3]))
-        rel = Rotation.from_rotvec(row[3:6]).as_matrix() @ r.T
-        re.append(Rotation.from_matrix(rel).magnitude())
-    return np.asarray(pe), np.asarray(re)
+    p, r = (np.asarray(x, np.float64) for x in _fk(jnp.asarray(qs, jnp.float32)))
+    pe = np.linalg.norm(p - traj[:, :3], axis=1)
+    rel = Rotation.from_rotvec(traj[:, 3:6]).as_matrix() @ np.swapaxes(r, 1, 2)
+    return pe, Rotation.from_matrix(rel).magnitude()
+
+
+_track = jax.jit(control.track, static_argnames="dt")
+_start = jax.jit(lambda t: control.start_joints(t, rollout.ik_seeds(), DT))
 
 
 def _mean_cost(q0) -> float:
-    qs = np.asarray(control.track(jnp.asarray(q0), jnp.asarray(GEN), DT))
+    qs = np.asarray(_track(jnp.asarray(q0), jnp.asarray(GEN), dt=DT))
     pe, re = _tracking_error(qs, GEN)
     return float(np.mean(pe + control.ROT_WEIGHT * re))
 
 
 def test_start_branch_follows_the_trajectory_where_the_frame0_fit_does_not():
-    seeds = rollout.ik_seeds()
-    q_new = control.start_joints(jnp.asarray(GEN), seeds, DT)
-    q_old = control.pose_ik_multi(jnp.asarray(GEN[0, :6]), seeds)
+    q_new = _start(jnp.asarray(GEN))
+    q_old = jax.jit(control.pose_ik_multi)(jnp.asarray(GEN[0, :6]), rollout.ik_seeds(32))
     # The old rule's branch is pinned at joint limits and loses the path; the new one follows.
-    old_pe, _ = _tracking_error(np.asarray(control.track(q_old, jnp.asarray(GEN), DT)), GEN)
-    new_pe, _ = _tracking_error(np.asarray(control.track(q_new, jnp.asarray(GEN), DT)), GEN)
+    old_pe, _ = _tracking_error(np.asarray(_track(q_old, jnp.asarray(GEN), dt=DT)), GEN)
+    new_pe, _ = _tracking_error(np.asarray(_track(q_new, jnp.asarray(GEN), dt=DT)), GEN)
     assert old_pe.max() > 0.15, old_pe.max()
     assert np.median(new_pe) < 0.005 and new_pe[8:].max() < 0.05, (np.median(new_pe), new_pe.max())
-    # Among every seed's solution of frame 0, the choice has the least mean tracking cost
-    # (within the 1 mm tie band), measured with the independent kinematics.
-    sols = np.asarray(jax.vmap(lambda s: control.pose_ik(s, jnp.asarray(GEN[0, :6]), 80))(seeds))
+    # Among every start candidate, and the solutions from 32 random seeds besides (the search
+    # before the closed-form branches), the choice has the least mean tracking cost (within
+    # the 1 mm tie band), measured with the independent kinematics.
+    pose = jnp.asarray(GEN[0, :6])
+    sols = np.concatenate(
+        [
+            np.asarray(jax.jit(control.start_candidates)(pose, rollout.ik_seeds())),
+            np.asarray(
+                jax.jit(jax.vmap(lambda s: control.pose_ik(s, pose, 80)))(rollout.ik_seeds(32))
+            ),
+        ]
+    )
     costs = np.asarray([_mean_cost(s) for s in sols])
     assert _mean_cost(q_new) <= costs.min() + 1.5e-3, (_mean_cost(q_new), costs.min())
 
@@ -94,8 +106,7 @@ def test_start_branch_is_stable_under_float32_noise():
     (what another CPU or XLA build does to it) give the same start joints. Measured with the
     old rule (ties to the largest distance from the joint limits, which differed by one float32
     ulp between branches): the noisy plans below started 4.6 or 6.3 rad away on another branch."""
-    seeds = rollout.ik_seeds()
-    start = jax.jit(lambda t: control.start_joints(t, seeds, DT))
+    start = _start
     plan = np.asarray(feasible.feasible_plans(jnp.asarray(GEN[None]), DT)[0])
     rng = np.random.default_rng(0)
     for traj in (GEN, plan):

@@ -282,7 +282,7 @@ def test_approach_goes_to_the_branch_that_can_follow_the_trajectory():
     dt = 0.08
     plan = np.asarray(feasible.feasible_plans(gen[None], dt)[0])
     # The old rule's start: the frame-0 IK over the fixed seeds, ties to joint-limit slack.
-    stand = np.asarray(control.pose_ik_multi(jnp.asarray(plan[0, :6]), rollout.ik_seeds()))
+    stand = np.asarray(control.pose_ik_multi(jnp.asarray(plan[0, :6]), rollout.ik_seeds(32)))
     stream = resample(plan, dt, 0.02)
     cfg = safety.SafetyConfig(start_q=tuple(map(float, stand)))
     naive = safety.check_trajectory(stream, cfg)
