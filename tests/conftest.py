@@ -37,6 +37,8 @@ def _no_persistent_cache_in_process():
 # on one worker (its module fixtures are built once), and so does all of tests/trajgan, whose
 # files share the session-scoped trained generator (`tests/trajgan/conftest.py`).
 _SHARED_DIRS = ("trajgan",)
+# Files sharing a session fixture (the tiny reference run of `tests/e2e/conftest.py`).
+_SHARED_FILES = {"e2e/test_crash_resume.py": "e2e-tiny", "e2e/test_together.py": "e2e-tiny"}
 
 
 # The longest files start first (longest-first keeps both workers busy to the end): their
@@ -56,6 +58,7 @@ def pytest_collection_modifyitems(config, items):
     for item in items:
         rel = Path(str(item.path)).resolve().relative_to(root)
         group = rel.parts[0] if rel.parts[0] in _SHARED_DIRS else rel.as_posix()
+        group = _SHARED_FILES.get(rel.as_posix(), group)
         item.add_marker(pytest.mark.xdist_group(group))
         first = rel.as_posix()
         rank[item.nodeid] = _FIRST.index(first) if first in _FIRST else len(_FIRST)

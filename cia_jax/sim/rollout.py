@@ -440,9 +440,10 @@ def _record_views(models, datas, init, states, substeps: int, steps: int, on_per
     from `init [B][nstate]`: per control period, the kinematics and contacts of the state the
     period's last physics step started from (what that step's observation would have read) and
     the joints the period ended with. Written straight into preallocated arrays: per period
-    one `mj_setState` and one `mj_fwdPosition` in C and a few array copies, which at 1,024
-    rollouts x 64 periods was 3x faster than building a `StateView` per period (the same values:
-    the same float32 casts of the same MjData fields)."""
+    one `mj_setState` and one `mj_fwdPosition` in C and a few array copies, instead of a
+    `StateView` built per period and the periods stacked afterwards (the rollout of
+    1,024 plans x 64 periods in `benchmarks.tscem --popsize 1024 --rollouts c`: 12.0 s -> 8.7 s,
+    2026-12-20; the same values, bit for bit, checked on 256 rollouts)."""
     n, m0 = len(models), models[0]
     full = mujoco.mjtState.mjSTATE_FULLPHYSICS
     nq, ns, ng, nb, nc_max = m0.nq, m0.nsite, m0.ngeom, m0.nbody, N_CONTACT_C

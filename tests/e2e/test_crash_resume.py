@@ -79,14 +79,6 @@ def _same_as_reference(ref, work):
         assert a == b, f"execution {b['id']} differs after the resume"
 
 
-@pytest.fixture(scope="module")
-def tiny_reference(tmp_path_factory):
-    work = tmp_path_factory.mktemp("crash") / "ref"
-    r = _run(_cmd(work))
-    assert r.returncode == 0, r.stderr[-3000:]
-    return work
-
-
 def test_killed_mid_append_resumes_to_the_same_records(tiny_reference, tmp_path):
     work = tmp_path / "work"
     work.mkdir()

@@ -3,7 +3,8 @@ one batch, every trial's executions sent to the simulated robot in one batch) ag
 trials one after another (`off`): the same rows and the same execution records, bit for bit
 (only the log's order and the wall times differ). CPU, the tiny config of `tests.e2e.tiny_run`,
 2 trials, candidates rolled out in MuJoCo C (default suite) and in MJX (slow: MJX compiles for
-minutes on 2 cores); the learned checkpoints are trained once and copied."""
+minutes on 2 cores); the learned checkpoints are those of the crash checks' tiny reference run
+(`tests/e2e/conftest.py`), copied."""
 
 import json
 import shutil
@@ -22,21 +23,15 @@ def _cmd(work, together, rollouts, *extra):
     ]
 
 
-@pytest.fixture(scope="module")
-def learned(tmp_path_factory):
-    work = tmp_path_factory.mktemp("together") / "learned"
-    r = _run(_cmd(work, "off", "c", "--stages", "priors,learn"))
-    assert r.returncode == 0, r.stderr[-3000:]
-    return work
-
-
 @pytest.mark.parametrize("rollouts", ["c", pytest.param("mjx", marks=pytest.mark.slow)])
-def test_trials_together_give_the_records_of_the_sequential_loop(learned, tmp_path, rollouts):
+def test_trials_together_give_the_records_of_the_sequential_loop(
+    tiny_reference, tmp_path, rollouts
+):
     seq, tog = tmp_path / "seq", tmp_path / "tog"
     for work in (seq, tog):
         work.mkdir()
         for name in ("iaa", "trajgan"):
-            shutil.copytree(learned / name, work / name)
+            shutil.copytree(tiny_reference / name, work / name)
     r = _run(_cmd(seq, "off", rollouts))
     assert r.returncode == 0, r.stderr[-3000:]
     assert "trials advance together" not in r.stdout
