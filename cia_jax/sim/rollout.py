@@ -457,12 +457,15 @@ def _record_views(models, datas, init, states, substeps: int, steps: int, on_per
     con_pos = np.zeros((n, steps, nc_max, 3), np.float32)
     # qpos is the state vector's slice after the time (mjSTATE_FULLPHYSICS: time, qpos, ...)
     qpos = np.asarray(states[:, substeps - 1 :: substeps, 1 : 1 + nq], np.float32)
+    # The state period t's last step started from: `states` row t * substeps + substeps - 2,
+    # or the initial state where that is -1 (one substep a period, t = 0). Indexed, not copied.
+    first = np.arange(steps) * substeps + substeps - 2
     for b in range(n):
         mj, d = models[b], datas[id(models[b])]
         ends = states[b, substeps - 1 :: substeps]  # [T, nstate]: after each period
-        starts = np.concatenate([init[b][None], states[b]])[substeps - 1 :: substeps][:steps]
         for t in range(steps):
-            mujoco.mj_setState(mj, d, starts[t], full)
+            start = init[b] if first[t] < 0 else states[b, first[t]]
+            mujoco.mj_setState(mj, d, start, full)
             mujoco.mj_fwdPosition(mj, d)  # kinematics and contacts the period's last step used
             site_xpos[b, t] = d.site_xpos
             site_xmat[b, t] = d.site_xmat
