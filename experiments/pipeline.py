@@ -56,10 +56,15 @@ def summarize(priors: list) -> str:
 
 def enable_compilation_cache() -> None:
     """Persistent XLA cache: MJX and the generators compile slowly on a laptop CPU; a second
-    run of the same config compiles nothing (override the folder with JAX_COMPILATION_CACHE_DIR)."""
+    run of the same config compiles nothing (override the folder with JAX_COMPILATION_CACHE_DIR).
+
+    Every compile is kept, the small ones too: a run also compiles some 750 small functions
+    (eager ops, per-shape helpers) under a second each, 60-80 s in all on 2 cores, which a
+    second run reads back in ~12 s (tiny config, 2026-12-21: 181 s -> 110 s a warm run;
+    the folder holds ~8 MB for it)."""
     path = os.environ.get("JAX_COMPILATION_CACHE_DIR", os.path.expanduser("~/.cache/cia_jax/xla"))
     jax.config.update("jax_compilation_cache_dir", path)
-    jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
 
 
 def priors_stage(cfg, priors: list, workdir: Path) -> dict:

@@ -91,8 +91,9 @@ def select_videos(
     if n < 2:
         raise ValueError(f"select_videos: need at least 2 videos, got {n}")
     length = max(int(e.shape[0]) for e in embeddings)
-    z = jnp.stack([jnp.pad(jnp.asarray(e), ((0, length - e.shape[0]), (0, 0))) for e in embeddings])
-    mask = jnp.stack([jnp.arange(length) < e.shape[0] for e in embeddings])
+    # Padded on the host: jnp.pad / jnp.arange would compile once per video length.
+    z = np.stack([np.pad(np.asarray(e), ((0, length - e.shape[0]), (0, 0))) for e in embeddings])
+    mask = np.stack([np.arange(length) < e.shape[0] for e in embeddings])
     dist = np.asarray(pairwise_distances(z, mask))
     refs = reference_sets(key, n, n_ref)
     mean = dist[np.arange(n)[:, None], refs].mean(axis=1)

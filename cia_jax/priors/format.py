@@ -142,18 +142,21 @@ def validate_arrays(arrays: dict, where: str = "<arrays>") -> int:
 def priors_from_arrays(arrays: dict, where: str = "<arrays>") -> Priors:
     """Validates a dict of arrays and builds an unpadded `Priors` (float32, mask all True)."""
     length = validate_arrays(arrays, where)
-    f32 = lambda k: jnp.asarray(np.asarray(arrays[k], np.float32)) if k in arrays else None
+    # A copying transfer: jnp.asarray / jnp.array compile a copy for every new shape in jax 0.10
+    # (~25 ms per video length on 2 cores, seconds for a data set of varying lengths).
+    put = lambda x: jax.device_put(x, may_alias=False)
+    f32 = lambda k: put(np.asarray(arrays[k], np.float32)) if k in arrays else None
     return Priors(
         wrist_pos=f32("wrist_pos"),
         wrist_rot=f32("wrist_rot"),
         keypoints_2d=f32("keypoints_2d"),
         contact=f32("contact"),
         object_box=f32("object_box"),
-        mask=jnp.ones((length,), bool),
+        mask=put(np.ones((length,), bool)),
         object_feat=f32("object_feat"),
         body_pose=f32("body_pose"),
         global_orient=f32("global_orient"),
-        phase=jnp.asarray(np.asarray(arrays["phase"], np.int32)) if "phase" in arrays else None,
+        phase=put(np.asarray(arrays["phase"], np.int32)) if "phase" in arrays else None,
     )
 
 
@@ -234,12 +237,9 @@ def load_folder(folder: str | os.PathLike) -> tuple[list[Priors], list[dict], li
     return [p for p, _ in loaded], [m for _, m in loaded], paths
 
 
-def pad_priors(priors: Priors, length: int) -> Priors:
-    """Pads (or refuses to truncate) one unpadded `Priors` to `length` frames.
-
-    Padding repeats the last frame (so features stay in range) and sets `mask` False there;
-    `phase` is padded with -1.
-    """
+def _pad_np(priors: Priors, length: int) -> dict:
+    """numpy arrays of `priors` padded to `length` frames (host side: `jnp.pad` would compile
+    once per video length)."""
     t = priors.length
     if length < t:
         raise PriorsError(f"pad_priors: length {length} is shorter than the sequence ({t} frames)")
@@ -247,12 +247,13 @@ def pad_priors(priors: Priors, length: int) -> Priors:
     def pad(x, fill=None):
         if x is None:
             return None
+        x = np.asarray(x)
         widths = [(0, length - t)] + [(0, 0)] * (x.ndim - 1)
         if fill is None:
-            return jnp.pad(x, widths, mode="edge")
-        return jnp.pad(x, widths, constant_values=fill)
+            return np.pad(x, widths, mode="edge")
+        return np.pad(x, widths, constant_values=fill)
 
-    return Priors(
+    return dict(
         wrist_pos=pad(priors.wrist_pos),
         wrist_rot=pad(priors.wrist_rot),
         keypoints_2d=pad(priors.keypoints_2d),
@@ -264,6 +265,19 @@ def pad_priors(priors: Priors, length: int) -> Priors:
         global_orient=pad(priors.global_orient),
         phase=pad(priors.phase, -1),
     )
+
+
+def _put(tree):
+    return jax.tree.map(lambda x: jax.device_put(x, may_alias=False), tree)
+
+
+def pad_priors(priors: Priors, length: int) -> Priors:
+    """Pads (or refuses to truncate) one unpadded `Priors` to `length` frames.
+
+    Padding repeats the last frame (so features stay in range) and sets `mask` False there;
+    `phase` is padded with -1. Host side (numpy), one transfer.
+    """
+    return Priors(**_put(_pad_np(priors, length)))
 
 
 def pad_batch(items: Sequence[Priors], length: int | None = None) -> Priors:
@@ -288,8 +302,11 @@ def pad_batch(items: Sequence[Priors], length: int | None = None) -> Priors:
         shapes = {getattr(p, k).shape[1:] for p in items}
         if len(shapes) > 1:
             raise PriorsError(f"pad_batch: key '{k}': trailing shapes differ {sorted(shapes)}")
-    padded = [pad_priors(p, length) for p in items]
-    return jax.tree.map(lambda *xs: jnp.stack(xs), *padded)
+    padded = [_pad_np(p, length) for p in items]
+    stacked = {
+        k: None if padded[0][k] is None else np.stack([d[k] for d in padded]) for k in padded[0]
+    }
+    return Priors(**_put(stacked))
 
 
 def select_keypoints(priors: Priors, k: int) -> Priors:

@@ -4,6 +4,11 @@ The filter is linear, so it is written as two small matrices built once in numpy
 `(window_length, polyorder)`: the interior is a correlation with the central least-squares
 row, and each edge (the first and last `window_length // 2` samples) is the value of the
 polynomial fitted to the first / last `window_length` samples, as scipy's "interp" mode does.
+
+`savgol_smooth_padded` filters the first `length` samples of a padded array, `length` a traced
+value: every output sample is one row of the hat matrix applied to one window gathered at a
+clipped start, so videos of any length share one compiled function (the synthetic generator
+smooths its fixed-size batch this way instead of compiling once per video length).
 """
 
 from __future__ import annotations
@@ -35,14 +40,7 @@ def savgol_smooth(x: jax.Array, window_length: int, polyorder: int, axis: int = 
     Returns:
       The smoothed array, same shape and dtype as `x`.
     """
-    if window_length % 2 != 1 or window_length < 1:
-        raise ValueError(
-            f"savgol_smooth: window_length must be a positive odd int, got {window_length}"
-        )
-    if not 0 <= polyorder < window_length:
-        raise ValueError(
-            f"savgol_smooth: polyorder must be in [0, window_length), got {polyorder} for {window_length}"
-        )
+    _check(window_length, polyorder)
     n = x.shape[axis]
     if n < window_length:
         raise ValueError(
@@ -60,19 +58,71 @@ def savgol_smooth(x: jax.Array, window_length: int, polyorder: int, axis: int = 
     return jnp.moveaxis(y, 0, axis)
 
 
+def _check(window_length: int, polyorder: int) -> None:
+    if window_length % 2 != 1 or window_length < 1:
+        raise ValueError(
+            f"savgol_smooth: window_length must be a positive odd int, got {window_length}"
+        )
+    if not 0 <= polyorder < window_length:
+        raise ValueError(
+            f"savgol_smooth: polyorder must be in [0, window_length), got {polyorder} for {window_length}"
+        )
+
+
+def savgol_smooth_padded(
+    x: jax.Array, length: jax.Array, window_length: int, polyorder: int
+) -> jax.Array:
+    """`savgol_smooth(x[:length], ...)` along axis 0 of a padded `x [T, ...]`, `length` traced.
+
+    Samples at and after `length` come back as they were. `length` must be at least
+    `window_length` (the caller's guarantee: under `jit` it cannot be checked); `T` too.
+
+    Args:
+      x: `[T, ...]` samples, the first `length` of them valid.
+      length: number of valid samples (int scalar, may be traced).
+      window_length: odd window length (static).
+      polyorder: polynomial order, `< window_length` (static).
+    """
+    _check(window_length, polyorder)
+    n = x.shape[0]
+    if n < window_length:
+        raise ValueError(
+            f"savgol_smooth_padded: axis 0 has {n} samples, fewer than window_length {window_length}"
+        )
+    hat = jnp.asarray(_projection(window_length, polyorder), x.dtype)
+    half = window_length // 2
+    i = jnp.arange(n)
+    # Window start of every output sample: centred inside, clamped at both ends of the valid
+    # part; the hat row is the sample's place in its window (half inside, 0..half-1 at the
+    # head, half+1.. at the tail), as in scipy's "interp" mode.
+    start = jnp.clip(i - half, 0, jnp.maximum(length - window_length, 0))
+    rows = hat[jnp.clip(i - start, 0, window_length - 1)]  # [T, W]
+    windows = x[start[:, None] + jnp.arange(window_length)[None, :]]  # [T, W, ...]
+    y = jnp.einsum("tw,tw...->t...", rows, windows)
+    keep = (i < length).reshape((n,) + (1,) * (x.ndim - 1))
+    return jnp.where(keep, y, x)
+
+
 @functools.partial(jax.jit, static_argnames=("window_length", "polyorder"))
-def smooth_priors_arrays(arrays: dict, window_length: int = 9, polyorder: int = 2) -> dict:
+def smooth_priors_arrays(
+    arrays: dict, window_length: int = 9, polyorder: int = 2, length: jax.Array | None = None
+) -> dict:
     """Smooths the per-frame prior streams of one video along time (Sec. 3.1).
 
     Smooths `wrist_pos`, `wrist_rot`, `keypoints_2d`, `contact` and `object_box`; `contact`
     is clipped back to [0, 1] and the box re-ordered so that x1 <= x2, y1 <= y2 and clipped to
     [0, 1] (smoothing a step can overshoot; these are properties of the filter's output, not
-    of the input data, which is validated before and after).
+    of the input data, which is validated before and after). With `length` (traced) the
+    arrays are padded along time and only their first `length` frames are filtered
+    (`savgol_smooth_padded`): one compilation for every video length.
     """
     out = dict(arrays)
     for key in ("wrist_pos", "wrist_rot", "keypoints_2d", "object_box", "contact"):
         if key in arrays:
-            out[key] = savgol_smooth(arrays[key], window_length, polyorder, axis=0)
+            if length is None:
+                out[key] = savgol_smooth(arrays[key], window_length, polyorder, axis=0)
+            else:
+                out[key] = savgol_smooth_padded(arrays[key], length, window_length, polyorder)
     if "contact" in out:
         out["contact"] = jnp.clip(out["contact"], 0.0, 1.0)
     if "keypoints_2d" in out:

@@ -275,12 +275,17 @@ def _render(plan: dict, key: jax.Array) -> dict:
         global_orient, noisy_pose, offsets
     )
     wrist_rot = unwrap_axis_angle(wrist_rot)  # continuous in time (fingers-down is near pi)
-    return dict(
+    streams = dict(
         wrist_pos=wrist_pos,
         wrist_rot=wrist_rot,
         keypoints_2d=jnp.clip(kp, 0.0, 1.0),
         contact=contact_obs,
         object_box=jnp.clip(box, 0.0, 1.0),
+    )
+    # Savitzky-Golay smoothing of the first `length` frames (Sec. 3.1), here, at the padded
+    # size: one compilation for every video length.
+    return dict(
+        **smooth_priors_arrays(streams, length=length),
         body_pose=noisy_pose,
         global_orient=global_orient,
         phase=phase,
@@ -296,13 +301,12 @@ _render_batch = jax.jit(jax.vmap(_render))
 
 
 def _finish(out: dict, i: int) -> dict:
-    """Crops one rendered video to its length and smooths it (host side)."""
+    """Crops one rendered (and smoothed) video to its length (host side)."""
     t = int(out["length"][i])
     arrays = {
-        k: out[k][i, :t]
+        k: np.asarray(out[k][i, :t])
         for k in ("wrist_pos", "wrist_rot", "keypoints_2d", "contact", "object_box")
     }
-    arrays = {k: np.asarray(v) for k, v in smooth_priors_arrays(arrays).items()}
     arrays["body_pose"] = np.asarray(out["body_pose"][i, :t])
     arrays["global_orient"] = np.asarray(out["global_orient"][i, :t])
     arrays["phase"] = np.asarray(out["phase"][i, :t], np.int32)
