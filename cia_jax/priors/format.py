@@ -139,24 +139,27 @@ def validate_arrays(arrays: dict, where: str = "<arrays>") -> int:
     return int(length)
 
 
+def _put(tree):
+    """A copying host -> device transfer of numpy arrays (`jnp.asarray` / `jnp.array` compile a
+    copy for every new shape in jax 0.10: ~25 ms per video length on 2 cores)."""
+    return jax.tree.map(lambda x: jax.device_put(x, may_alias=False), tree)
+
+
 def priors_from_arrays(arrays: dict, where: str = "<arrays>") -> Priors:
     """Validates a dict of arrays and builds an unpadded `Priors` (float32, mask all True)."""
     length = validate_arrays(arrays, where)
-    # A copying transfer: jnp.asarray / jnp.array compile a copy for every new shape in jax 0.10
-    # (~25 ms per video length on 2 cores, seconds for a data set of varying lengths).
-    put = lambda x: jax.device_put(x, may_alias=False)
-    f32 = lambda k: put(np.asarray(arrays[k], np.float32)) if k in arrays else None
+    f32 = lambda k: _put(np.asarray(arrays[k], np.float32)) if k in arrays else None
     return Priors(
         wrist_pos=f32("wrist_pos"),
         wrist_rot=f32("wrist_rot"),
         keypoints_2d=f32("keypoints_2d"),
         contact=f32("contact"),
         object_box=f32("object_box"),
-        mask=put(np.ones((length,), bool)),
+        mask=_put(np.ones((length,), bool)),
         object_feat=f32("object_feat"),
         body_pose=f32("body_pose"),
         global_orient=f32("global_orient"),
-        phase=put(np.asarray(arrays["phase"], np.int32)) if "phase" in arrays else None,
+        phase=_put(np.asarray(arrays["phase"], np.int32)) if "phase" in arrays else None,
     )
 
 
@@ -265,10 +268,6 @@ def _pad_np(priors: Priors, length: int) -> dict:
         global_orient=pad(priors.global_orient),
         phase=pad(priors.phase, -1),
     )
-
-
-def _put(tree):
-    return jax.tree.map(lambda x: jax.device_put(x, may_alias=False), tree)
 
 
 def pad_priors(priors: Priors, length: int) -> Priors:

@@ -1,14 +1,12 @@
 """Savitzky-Golay smoothing in JAX (Sec. 3.1), equal to `scipy.signal.savgol_filter(mode="interp")`.
 
-The filter is linear, so it is written as two small matrices built once in numpy from
-`(window_length, polyorder)`: the interior is a correlation with the central least-squares
-row, and each edge (the first and last `window_length // 2` samples) is the value of the
-polynomial fitted to the first / last `window_length` samples, as scipy's "interp" mode does.
-
-`savgol_smooth_padded` filters the first `length` samples of a padded array, `length` a traced
-value: every output sample is one row of the hat matrix applied to one window gathered at a
-clipped start, so videos of any length share one compiled function (the synthetic generator
-smooths its fixed-size batch this way instead of compiling once per video length).
+The filter is linear, so it is written as one small hat matrix built once in numpy from
+`(window_length, polyorder)`: inside, each sample is the central least-squares row applied to
+its centred window, and each edge sample (the first and last `window_length // 2`) is the value
+of the polynomial fitted to the first / last `window_length` samples, as scipy's "interp" mode
+does. `savgol_smooth_padded` does this for the first `length` samples of a padded array,
+`length` possibly traced (one window gathered per sample at a clipped start), so videos of any
+length share one compiled function; `savgol_smooth` is it with `length` the whole axis.
 """
 
 from __future__ import annotations
@@ -46,15 +44,7 @@ def savgol_smooth(x: jax.Array, window_length: int, polyorder: int, axis: int = 
         raise ValueError(
             f"savgol_smooth: axis {axis} has {n} samples, fewer than window_length {window_length}"
         )
-    hat = jnp.asarray(_projection(window_length, polyorder), x.dtype)
-    half = window_length // 2
-    xt = jnp.moveaxis(x, axis, 0)
-    # Interior: y[i] = sum_k hat[half, k] x[i - half + k].
-    windows = jnp.stack([xt[k : n - window_length + 1 + k] for k in range(window_length)], axis=0)
-    interior = jnp.tensordot(hat[half], windows, axes=(0, 0))
-    head = jnp.tensordot(hat[:half], xt[:window_length], axes=(1, 0))
-    tail = jnp.tensordot(hat[half + 1 :], xt[n - window_length :], axes=(1, 0))
-    y = jnp.concatenate([head, interior, tail], axis=0)
+    y = savgol_smooth_padded(jnp.moveaxis(x, axis, 0), n, window_length, polyorder)
     return jnp.moveaxis(y, 0, axis)
 
 
