@@ -11,6 +11,11 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 # `executable.serialize()` while writing the TrajGAN chunk's entry; the same compile and write
 # pass alone. Its compiles are new in every fresh clone anyway (the keys hold source paths).
 os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", os.path.expanduser("~/.cache/cia_jax_xla"))
+# Every compile of those subprocesses is kept, as `experiments.run` keeps them
+# (`experiments.pipeline.enable_compilation_cache`): JAX's default keeps only compiles of >= 1 s,
+# and the many small ones (eager ops, flax initialisers) were compiled again in every process
+# (the IAAformer killed-run check: one of its training processes 52 s -> 19 s on a warm cache).
+os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0")
 
 import jax  # noqa: E402
 

@@ -32,11 +32,26 @@ from cia_jax.align.model import IAAConfig, embed
 from cia_jax.align.selection import alignment_distance, two_sided_distance
 from cia_jax.priors.format import Priors
 
+# Frames embedded together in one step of `embed_batch`'s loop over the batch. The IAAformer's
+# activations are `[frames, window, dim]` per layer: a whole population at once (1,024 rollouts
+# x 64 frames x 9 x 64 floats, 151 MB a tensor) streams every layer through main memory, while
+# chunks of ~1,024 frames stay in cache. Measured on 2 Zen 4 cores, 1,024 x 64 frames, default
+# IAAConfig: one batch 8.5-9.7 s, chunks of 8 / 16 / 32 videos 5.4 / 4.8-5.3 / 5.1 s, with
+# embeddings bit for bit equal to the one batch's (tests/adapt/test_reward.py checks the chunked
+# embeddings against each video's own `embed`).
+EMBED_CHUNK_FRAMES = 1024
+
 
 @functools.partial(jax.jit, static_argnames=("config",))
 def embed_batch(params: dict, priors: Priors, config: IAAConfig) -> jax.Array:
-    """`[B, T, D]` embeddings of a padded batch of priors `[B, T, ...]`."""
-    return jax.vmap(embed, in_axes=(None, 0, None))(params, priors, config)
+    """`[B, T, D]` embeddings of a padded batch of priors `[B, T, ...]`, computed in chunks of
+    `max(1, EMBED_CHUNK_FRAMES // T)` videos (`jax.lax.map`; one vmapped batch where `B` is
+    smaller)."""
+    b, t = priors.mask.shape
+    chunk = max(1, EMBED_CHUNK_FRAMES // t)
+    if b <= chunk:
+        return jax.vmap(embed, in_axes=(None, 0, None))(params, priors, config)
+    return jax.lax.map(lambda x: embed(params, x, config), priors, batch_size=chunk)
 
 
 @functools.partial(jax.jit, static_argnames=("config", "n_demos", "two_sided"))

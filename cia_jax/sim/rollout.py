@@ -20,6 +20,7 @@ test. Control period = `substeps * model.TIMESTEP` seconds.
 from __future__ import annotations
 
 import os
+from concurrent.futures import ThreadPoolExecutor
 
 import jax
 import jax.numpy as jnp
@@ -318,8 +319,22 @@ def _c_observe(task: str, substeps: int):
     return jax.jit(jax.vmap(one))
 
 
-def _layout_key(layout: scenes.Layout) -> bytes:
-    return b"".join(np.asarray(x).tobytes() for x in jax.tree_util.tree_leaves(layout))
+def _distinct_layouts(host) -> tuple[list, np.ndarray]:
+    """`(firsts, which)` of a batched numpy `Layout [B]`: the row index of each distinct layout
+    (bytes equal) in order of first appearance, and `which [B]`, each row's index into `firsts`.
+    One comparison of the whole batch (a population shares one layout): no per-row keys."""
+    leaves = jax.tree_util.tree_leaves(host)
+    n = int(np.shape(leaves[0])[0])
+    rows = np.concatenate(
+        [np.ascontiguousarray(x).reshape(n, -1).view(np.uint8) for x in leaves], axis=1
+    )
+    if np.array_equal(rows, np.broadcast_to(rows[:1], rows.shape)):
+        return [0], np.zeros(n, int)
+    _, firsts, which = np.unique(rows, axis=0, return_index=True, return_inverse=True)
+    order = np.argsort(firsts)  # unique sorts by value: renumber by first appearance
+    rank = np.empty_like(order)
+    rank[order] = np.arange(len(order))
+    return [int(firsts[i]) for i in order], rank[np.ravel(which)]
 
 
 @scenes.task_cache
@@ -389,15 +404,14 @@ def rollout_c_batch(
     ]
     qpos0, q_cmd, ctrl0, ctrl = (_cat([p[i] for p in parts]) for i in range(4))
     qpos0, ctrl0, ctrl = (np.asarray(x, np.float64) for x in (qpos0, ctrl0, ctrl))
-    host = jax.tree_util.tree_map(np.asarray, layouts)
-    items = [jax.tree_util.tree_map(lambda x, b=b: x[b], host) for b in range(n)]
     if models is None:  # one laid-out model per distinct layout
-        shared: dict[bytes, mujoco.MjModel] = {}
-        for lay in items:
-            k = _layout_key(lay)
-            if k not in shared:
-                shared[k] = laid_out_mj_model(task, lay)
-        models = [shared[_layout_key(lay)] for lay in items]
+        host = jax.tree_util.tree_map(np.asarray, layouts)
+        firsts, which = _distinct_layouts(host)
+        shared = [
+            laid_out_mj_model(task, jax.tree_util.tree_map(lambda x, b=b: x[b], host))
+            for b in firsts
+        ]
+        models = [shared[i] for i in which]
     delays = np.zeros(n, int) if ctrl_delays is None else np.asarray(ctrl_delays, int)
     nstep = steps * substeps
     full = mujoco.mjtState.mjSTATE_FULLPHYSICS
@@ -460,28 +474,42 @@ def _record_views(models, datas, init, states, substeps: int, steps: int, on_per
     # The state period t's last step started from: `states` row t * substeps + substeps - 2,
     # or the initial state where that is -1 (one substep a period, t = 0). Indexed, not copied.
     first = np.arange(steps) * substeps + substeps - 2
-    for b in range(n):
-        mj, d = models[b], datas[id(models[b])]
-        ends = states[b, substeps - 1 :: substeps]  # [T, nstate]: after each period
-        for t in range(steps):
-            start = init[b] if first[t] < 0 else states[b, first[t]]
-            mujoco.mj_setState(mj, d, start, full)
-            mujoco.mj_fwdPosition(mj, d)  # kinematics and contacts the period's last step used
-            site_xpos[b, t] = d.site_xpos
-            site_xmat[b, t] = d.site_xmat
-            geom_xpos[b, t] = d.geom_xpos
-            geom_xmat[b, t] = d.geom_xmat
-            xpos[b, t] = d.xpos
-            k = min(d.ncon, nc_max)
-            if k:
-                c = d.contact
-                con_geom[b, t, :k] = c.geom[:k]
-                con_dist[b, t, :k] = c.dist[:k]
-                con_pos[b, t, :k] = c.pos[:k]
-            if on_period is not None:
-                mujoco.mj_setState(mj, d, ends[t], full)
-                mujoco.mj_forward(mj, d)
-                on_period(b, t, d)
+
+    def record(rows, own):
+        for b in rows:
+            mj = models[b]
+            d = own.get(id(mj))
+            if d is None:
+                d = own[id(mj)] = mujoco.MjData(mj)
+            ends = states[b, substeps - 1 :: substeps]  # [T, nstate]: after each period
+            for t in range(steps):
+                start = init[b] if first[t] < 0 else states[b, first[t]]
+                mujoco.mj_setState(mj, d, start, full)
+                mujoco.mj_fwdPosition(mj, d)  # kinematics, contacts the period's last step used
+                site_xpos[b, t] = d.site_xpos
+                site_xmat[b, t] = d.site_xmat
+                geom_xpos[b, t] = d.geom_xpos
+                geom_xmat[b, t] = d.geom_xmat
+                xpos[b, t] = d.xpos
+                k = min(d.ncon, nc_max)
+                if k:
+                    c = d.contact
+                    con_geom[b, t, :k] = c.geom[:k]
+                    con_dist[b, t, :k] = c.dist[:k]
+                    con_pos[b, t, :k] = c.pos[:k]
+                if on_period is not None:
+                    mujoco.mj_setState(mj, d, ends[t], full)
+                    mujoco.mj_forward(mj, d)
+                    on_period(b, t, d)
+
+    # MuJoCo's functions release the GIL: the rows are split over the rollout's threads, each
+    # with its own MjData (one thread where a callback renders, in order).
+    workers = 1 if on_period is not None else min(_threads(), n)
+    if workers == 1:
+        record(range(n), datas)
+    else:
+        with ThreadPoolExecutor(workers) as pool:
+            list(pool.map(lambda rows: record(rows, {}), np.array_split(np.arange(n), workers)))
     return StateView(
         qpos,
         site_xpos,

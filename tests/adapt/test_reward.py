@@ -49,3 +49,21 @@ def test_adapt_config_reward_choice():
     assert AdaptConfig().reward == "two_sided"
     with pytest.raises(ValueError, match="one_sided"):
         AdaptConfig(reward="symmetric")
+
+
+def test_embed_batch_in_chunks_equals_each_videos_embedding(monkeypatch):
+    """Batches larger than a chunk run through `lax.map` in chunks of `EMBED_CHUNK_FRAMES // T`
+    videos, the last chunk partial: every video's embedding is its own `embed`'s."""
+    from cia_jax.adapt import reward
+    from cia_jax.align.model import embed
+
+    monkeypatch.setattr(reward, "EMBED_CHUNK_FRAMES", 40)  # 4 videos of 10 frames a chunk
+    cfg = IAAConfig(window=5, dim=16, heads=2, temporal_layers=1, out_dim=8)
+    params = init_params(cfg, jax.random.PRNGKey(0))
+    videos = _videos(10, 10, jax.random.PRNGKey(4), 7)  # chunks of 4, 4 and 2
+    reward.embed_batch.clear_cache()
+    got = np.asarray(reward.embed_batch(params, videos, cfg))
+    reward.embed_batch.clear_cache()
+    for b in range(10):
+        one = jax.tree.map(lambda x, b=b: x[b], videos)
+        np.testing.assert_allclose(got[b], np.asarray(embed(params, one, cfg)), atol=2e-6)

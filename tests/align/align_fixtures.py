@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -29,7 +28,14 @@ def make_video(
     pose += rng.normal(size=pose.shape) * 0.01
     pose = jnp.asarray(pose, jnp.float32)
     go = jnp.zeros((length, 3), jnp.float32)
-    pos, rot = jax.vmap(kin.retarget, in_axes=(0, 0, None))(go, pose, kin.rest_offsets())
+    # Retargeted at a padded length (multiples of 64 frames) and cropped: one compile of the
+    # jitted `retarget_sequence` serves every length (eagerly, each length compiled its ops
+    # again: 25 s for six videos in a fresh process).
+    pad = -(-length // 64) * 64
+    padded = np.zeros((pad, 21, 3), np.float32)
+    padded[:length] = pose
+    pos, rot = kin.retarget_sequence(jnp.zeros((pad, 3)), jnp.asarray(padded), kin.rest_offsets())
+    pos, rot = pos[:length], rot[:length]
     kp = np.clip(rng.uniform(0.3, 0.7, size=(length, keypoints, 2)), 0, 1)
     kp[:, 0] = 0.5 + np.asarray(pos) @ A_TRUE.T * 0.5
     box0 = np.array([0.4, 0.4, 0.5, 0.5]) + rng.uniform(-0.1, 0.1)
