@@ -46,14 +46,21 @@ _SHARED_DIRS = ("trajgan",)
 _SHARED_FILES = {"e2e/test_crash_resume.py": "e2e-tiny", "e2e/test_together.py": "e2e-tiny"}
 
 
-# The longest files start first (longest-first keeps both workers busy to the end): their
-# durations in a quiet fresh-clone CI run, 2026-12-17, were 614 s (the tiny crash/resume runs),
-# 230 s, 216 s and 155 s. xdist hands out groups in collection order.
+# The longest groups start first (longest-first keeps both workers busy to the end): their
+# worker-seconds in a full `make test` on the 2-core Zen 4 VM, 2026-12-21 (`--junitxml`, summed
+# per group): the tiny-run group 315 s, sim/test_rollout 319 s, tests/trajgan 282 s,
+# align/test_train 254 s, tasks/test_tasks 180 s, the video report 131 s, parallel 129 s,
+# start_joints 102 s, feasible 99 s. xdist hands out groups in collection order.
 _FIRST = (
     "e2e/test_crash_resume.py",
+    "sim/test_rollout.py",
+    "trajgan/test_trajgan_train.py",
     "align/test_train.py",
+    "tasks/test_tasks.py",
+    "video/test_videos_report.py",
     "parallel/test_parallel.py",
     "adapt/test_start_joints.py",
+    "adapt/test_feasible.py",
 )
 
 
