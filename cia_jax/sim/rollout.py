@@ -322,19 +322,21 @@ def _c_observe(task: str, substeps: int):
 def _distinct_layouts(host) -> tuple[list, np.ndarray]:
     """`(firsts, which)` of a batched numpy `Layout [B]`: the row index of each distinct layout
     (bytes equal) in order of first appearance, and `which [B]`, each row's index into `firsts`.
-    One comparison of the whole batch (a population shares one layout): no per-row keys."""
+    The leaves are joined into one `[B, bytes]` array first, so a row's key is one `tobytes`."""
     leaves = jax.tree_util.tree_leaves(host)
     n = int(np.shape(leaves[0])[0])
     rows = np.concatenate(
         [np.ascontiguousarray(x).reshape(n, -1).view(np.uint8) for x in leaves], axis=1
     )
-    if np.array_equal(rows, np.broadcast_to(rows[:1], rows.shape)):
-        return [0], np.zeros(n, int)
-    _, firsts, which = np.unique(rows, axis=0, return_index=True, return_inverse=True)
-    order = np.argsort(firsts)  # unique sorts by value: renumber by first appearance
-    rank = np.empty_like(order)
-    rank[order] = np.arange(len(order))
-    return [int(firsts[i]) for i in order], rank[np.ravel(which)]
+    index: dict[bytes, int] = {}
+    firsts, which = [], []
+    for b, row in enumerate(rows):
+        key = row.tobytes()
+        if key not in index:
+            index[key] = len(firsts)
+            firsts.append(b)
+        which.append(index[key])
+    return firsts, np.asarray(which, int)
 
 
 @scenes.task_cache
