@@ -129,12 +129,14 @@ def evaluate_many(
     """`evaluate` of several populations (one per trial: `layouts[i]`, `latents[i] [B_i, 8]`,
     `keys[i]`) with one simulator call over all of them, for the trials advanced together.
 
-    `simulate` must take `segments` (`make_batched_simulator`'s, or `TrialRunner`'s): every
-    jitted piece (the plans, the rollouts' controller and observer, the unwrap, the reward)
-    runs on each population alone, with the shapes `evaluate` gives it, and only the physics
-    runs on all rows at once, so each population's `Scored` equals, bit for bit, what
-    `evaluate` gives it alone (XLA's vectorised code can round a row differently in batches
-    of different sizes). A population of one is `evaluate` itself.
+    `simulate` must take `segments` (`make_batched_simulator`'s, or `TrialRunner`'s): the
+    plans, the unwrap and the reward run on each population alone, with the shapes `evaluate`
+    gives it, and the rollouts together (MuJoCo C: the physics of all rows batched, its jitted
+    controller and observer per segment; MJX on the CPU: per segment), so each population's
+    `Scored` equals, bit for bit, what `evaluate` gives it alone (XLA's vectorised code can
+    round a row differently in batches of different sizes). On an accelerator the MJX rows of
+    all populations are one padded call (`make_batched_simulator`), equal to a population's
+    own within rounding. A population of one is `evaluate` itself.
     """
     if not (len(layouts) == len(latents) == len(keys)) or not latents:
         raise ValueError(

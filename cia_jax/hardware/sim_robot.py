@@ -2,7 +2,9 @@
 
 It executes `[steps, 7]` trajectories in MuJoCo C (`cia_jax.sim.rollout.rollout_c_batch`, the same
 model and controller as the MJX rollouts) on a *perturbed* copy of the scene, so that what the
-host planned in MJX and what the "robot" does differ as they would on hardware:
+host planned in MJX and what the "robot" does differ as they would on hardware. Its JAX work
+(start IK, safety checks, controller, observer) runs on the host CPU also where JAX's default
+device is an accelerator (`_on_host`), as a real arm's does. The perturbations:
 
 - object pose: the scene's object (object, handle, board and its marks) is displaced from
   where the host believes it is by a calibration error (Gaussian, `object_sigma` per axis in
@@ -90,6 +92,22 @@ def _id_int(execution_id: str) -> int:
     return int.from_bytes(hashlib.sha256(execution_id.encode()).digest()[:4], "little") & 0x7FFFFFFF
 
 
+def _on_host(method):
+    """Runs `method` with JAX's default device the host CPU. The simulated robot stands where
+    the real arm does, beside the host, and its work is many small sequential programs per
+    execution (the start IK, the safety checks' kinematics, the controller's and observer's
+    scans, one execution at a time): on an accelerator each is a chain of kernel launches
+    slower than the CPU runs it. Its results are uncommitted arrays, so the host's programs
+    on the accelerator take them as inputs."""
+
+    @functools.wraps(method)
+    def on_host(self, *args, **kwargs):
+        with jax.default_device(jax.devices("cpu")[0]):
+            return method(self, *args, **kwargs)
+
+    return on_host
+
+
 SCENE, DELAY = 0, 1  # the adapter's two streams: the perturbed scene, the actuation delays
 
 
@@ -138,6 +156,7 @@ class SimRobot(AdapterBase):
     def connect(self) -> None:
         scenes.mj_model(self.task)  # builds (and caches) the model
 
+    @_on_host
     def validate(self, traj, confidence=None, start_q=None):
         """Shared safety checks on the trajectory as the real arm would stream it (resampled to
         the controller period `stream_period_s`, as `RealmanRM65` does), warm-started where the
@@ -173,6 +192,7 @@ class SimRobot(AdapterBase):
             report = SafetyReport(False, [why, *report.reasons], report.joints, report.info)
         return report, np.asarray(q0, np.float32)
 
+    @_on_host
     def true_scene(self, layout: scenes.Layout):
         """The perturbed scene: `(layout, mj_model, camera (shift [2], scale))`, built once per
         layout (the model is only read by the rollouts)."""
@@ -224,6 +244,7 @@ class SimRobot(AdapterBase):
             raise out
         return out
 
+    @_on_host
     def execute_batch(self, requests):
         """Executes `ExecutionRequest`s together: each is validated, the accepted ones roll out
         in one threaded MuJoCo C call (`rollout_c_batch`, each in its own perturbed scene with

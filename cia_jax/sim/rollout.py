@@ -536,6 +536,22 @@ def _cuts(n: int, segments: list[int] | None) -> list[tuple[int, int]]:
     return list(zip((ends - sizes).tolist(), ends.tolist(), strict=True))
 
 
+def _bucket(n: int, floor: int = 0) -> int:
+    """The padded batch size of `n` rows: the next power of two, and at least `floor`."""
+    return max(int(floor), 1 << max(0, int(n) - 1).bit_length())
+
+
+def _pad_rows(tree, n: int, size: int):
+    """`tree`'s leaves `[n, ...]` padded to `size` rows with copies of row 0 (a valid input,
+    so the padding rolls out like any other row and is dropped after)."""
+    if size == n:
+        return tree
+    return jax.tree_util.tree_map(
+        lambda x: jnp.concatenate([x, jnp.broadcast_to(x[:1], (size - n, *jnp.shape(x)[1:]))]),
+        tree,
+    )
+
+
 def _rows(tree, a: int, b: int):
     """Rows `a:b` of every leaf of `tree` (no copy when that is all of them)."""
     return jax.tree_util.tree_map(lambda x: x[a:b], tree)
@@ -615,25 +631,33 @@ def default_rollouts() -> str:
 def make_batched_simulator(task: str, steps: int, substeps: int, rollouts: str = "auto"):
     """The host's batched rollout `fn(layouts [B], trajs [B, steps, 7], q0s [B, 6] | None,
     cams [B] | None, segments=None) -> RolloutResult [B]`: `"mjx"` (`make_batched_rollout`),
-    `"c"` (`make_batched_rollout_c`) or `"auto"` (`default_rollouts()`). `segments` (row
-    counts summing to `B`) runs each segment as its own batch where batch sizes change the
-    rounding (every jitted piece; see `rollout_c_batch`); None runs one batch."""
+    `"c"` (`make_batched_rollout_c`) or `"auto"` (`default_rollouts()`).
+
+    `segments` (row counts summing to `B`, one per caller whose rows share the batch) makes
+    each row what that caller's own batch gives it on the CPU: every jitted piece runs per
+    segment (MuJoCo C's controller and observer, `rollout_c_batch`; the MJX program), since
+    XLA's vectorised code can round a row differently in batches of different sizes (MJX rows
+    of a batch of 16 against 8: rewards 2.6e-8 apart). On an accelerator the MJX rows of all
+    segments run in one call, padded with copies of row 0 to a power of two that never
+    shrinks below the largest this simulator has run (`_bucket`): there a batch's wall time
+    hardly grows with its rows, a compile takes one to two minutes, and results were not
+    bit-reproducible anyway (a resumed GPU run's re-evaluated populations differed,
+    `benchmarks/README.md`). None: one batch."""
     kind = default_rollouts() if rollouts == "auto" else rollouts
     if kind == "mjx":
         mjx_batch = make_batched_rollout(task, steps, substeps)
+        on_accelerator = default_rollouts() == "mjx"
+        largest = [0]
 
         def batched(layouts, trajs, q0s=None, cams=None, segments=None):
             n = int(np.shape(trajs)[0])
-            parts = [
-                mjx_batch(
-                    _rows(layouts, a, b),
-                    trajs[a:b],
-                    None if q0s is None else q0s[a:b],
-                    None if cams is None else _rows(cams, a, b),
-                )
-                for a, b in _cuts(n, segments)
-            ]
-            return jax.tree_util.tree_map(lambda *x: _cat(x), *parts)
+            args = (layouts, trajs, q0s, cams)
+            if not on_accelerator:
+                parts = [mjx_batch(*_rows(args, a, b)) for a, b in _cuts(n, segments)]
+                return jax.tree_util.tree_map(lambda *x: _cat(x), *parts)
+            _cuts(n, segments)  # validated; the rows run together
+            largest[0] = size = _bucket(n, largest[0])
+            return _rows(mjx_batch(*_pad_rows(args, n, size)), 0, n)
 
         return batched
     if kind == "c":

@@ -544,6 +544,39 @@ def check_checkpoint():
         mngr.close()
 
 
+def check_sim_robot_on_host():
+    """The simulated robot computes on the host CPU where JAX's default device is another
+    (an accelerator; here forced CPU device 5 stands in for it): its execution's priors live
+    on `jax.devices("cpu")[0]`, equal bit for bit those of an execution with the plain
+    default, and a program on the other device takes them as input."""
+    from cia_jax.hardware.sim_robot import SimRobot
+    from cia_jax.sim import reference, scenes
+
+    lay = scenes.sample_layout("grasp", jax.random.PRNGKey(0))
+    traj = np.asarray(reference.reference_trajectory("grasp", lay, 64))
+    robot = SimRobot("grasp", substeps=20, seed=1)
+    want = robot.execute(traj, lay, execution_id="t000/i0/e000")
+    other = jax.devices()[5]
+    with jax.default_device(other):
+        lay_other = jax.tree.map(lambda x: jnp.asarray(np.asarray(x)), lay)
+        assert jax.tree.leaves(lay_other)[0].devices() == {other}
+        got = SimRobot("grasp", substeps=20, seed=1).execute(
+            traj, lay_other, execution_id="t000/i0/e000"
+        )
+        assert got.priors.wrist_pos.devices() == {jax.devices("cpu")[0]}, got.priors.wrist_pos
+        used = jax.jit(lambda p: p.wrist_pos.sum())(got.priors)
+        assert used.devices() == {other}, used.devices()
+    for (path, a), b in zip(
+        jax.tree_util.tree_leaves_with_path(want.priors), jax.tree.leaves(got.priors), strict=True
+    ):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b), err_msg=str(path))
+    timing = ("seconds",)
+    assert want.success == got.success
+    assert {k: v for k, v in want.info.items() if k not in timing} == {
+        k: v for k, v in got.info.items() if k not in timing
+    }
+
+
 def check_mesh():
     assert jax.device_count() == 8
     m = mesh.make_mesh()

@@ -18,7 +18,10 @@ from pathlib import Path
 import pytest
 
 HERE = Path(__file__).resolve().parent
-FAST = ["mesh", "tscem_synthetic", "tscem_plans", "checkpoint", "align_dp", "trajgan_dp"]
+FAST = [
+    *("mesh", "tscem_synthetic", "tscem_plans", "checkpoint", "align_dp", "trajgan_dp"),
+    "sim_robot_on_host",
+]
 SLOW = ["tscem_evaluate", "tscem_mjx", "align_dp_iaa", "align_epoch_dp", "trajgan_chunk_dp"]
 
 
