@@ -7,7 +7,12 @@ prints the deviations); the scripted-reference checks run on the MuJoCo C twin (
 same float32 controller).
 """
 
+import subprocess
+import sys
+import tempfile
 import time
+from pathlib import Path
+from types import SimpleNamespace
 
 import jax
 import jax.numpy as jnp
@@ -16,6 +21,7 @@ import pytest
 
 from cia_jax.sim import camera, model, reference, rollout, scenes
 from cia_jax.tasks import TASKS
+from tests.sim import mjx_proc
 
 STEPS, SUBSTEPS = 20, 10  # 200 physics steps
 # MJX vs MuJoCo C on the same model, layout and controls, rows 40-60 of the reference (the
@@ -63,16 +69,40 @@ def _layout_and_traj(task, seed, steps):
     return lay, reference.reference_trajectory(task, lay, steps)
 
 
-def _check_mjx_vs_c(task, like=None):
+def _mjx_rollout(task, readme_task=False):
+    """The MJX rollout of `_check_mjx_vs_c`, run by `tests.sim.mjx_proc` in a subprocess (its
+    compile kept in the test subprocesses' persistent cache): a namespace with the fields of
+    a `RolloutResult` the checks read, `cache_size` and `seconds`."""
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / "mjx.npz"
+        cmd = [sys.executable, "-m", "tests.sim.mjx_proc", str(out), task]
+        r = subprocess.run(
+            cmd + (["--readme-task"] if readme_task else []),
+            capture_output=True,
+            text=True,
+            timeout=900,
+            cwd=Path(__file__).resolve().parents[2],
+        )
+        assert r.returncode == 0, r.stderr[-3000:]
+        with np.load(out) as z:
+            a = {k: z[k] for k in z.files}
+    priors = SimpleNamespace(
+        **{k: a.pop(k) for k in ("wrist_pos", "wrist_rot", "keypoints_2d", "object_box", "contact")}
+    )
+    return SimpleNamespace(priors=priors, **a)
+
+
+def _check_mjx_vs_c(task, like=None, readme_task=False):
     """MJX vs MuJoCo C on rows 40-60 of the 100-row reference (closing on the object / handle /
     board and moving it): 20 rows x 10 substeps = 200 physics steps; the tolerances of task
-    `like` (default `task`: a variant takes those of the task it varies)."""
+    `like` (default `task`: a variant takes those of the task it varies). The MJX side runs
+    in a subprocess (`_mjx_rollout`; `readme_task`: the README's variant registered there)."""
     like = task if like is None else like
+    assert (STEPS, SUBSTEPS) == (mjx_proc.STEPS, mjx_proc.SUBSTEPS)
     lay, traj = _layout_and_traj(task, 0, 100)
-    traj = traj[40:60]
-    fn = rollout.make_rollout(task, STEPS, SUBSTEPS)
+    traj = traj[mjx_proc.ROWS[0] : mjx_proc.ROWS[1]]
     t0 = time.time()
-    r = jax.block_until_ready(fn(lay, traj))
+    r = _mjx_rollout(task, readme_task)
     t_mjx = time.time() - t0
     t0 = time.time()
     rc = rollout.rollout_c(task, lay, traj, SUBSTEPS)
@@ -92,7 +122,8 @@ def _check_mjx_vs_c(task, like=None):
     print(
         f"\nMJX vs C {task}: max |tcp| {dev['tcp']:.2e} m, |q| {dev['q']:.2e} rad, "
         f"|object| {dev['obj']:.2e} m, |progress| {dev['progress']:.2e}, contact flag differs "
-        f"in {dev['contact_rows']:.0f}/{STEPS} rows, |image| {dev['image']:.2e}; MJX {t_mjx:.1f} s (incl. compile), "
+        f"in {dev['contact_rows']:.0f}/{STEPS} rows, |image| {dev['image']:.2e}; MJX {t_mjx:.1f} s "
+        f"(process; rollout {float(r.seconds):.1f} s incl. compile or cache read), "
         f"C {t_c:.1f} s"
     )
     np.testing.assert_allclose(r.q_cmd, rc.q_cmd, atol=1e-5)  # the same controls
@@ -102,11 +133,11 @@ def _check_mjx_vs_c(task, like=None):
     assert dev["progress"] < TOL_PROGRESS.get(like, TOL_PROGRESS_DEFAULT), dev
     assert dev["contact_rows"] <= MAX_CONTACT_ROWS_DIFFERENT, dev
     assert dev["image"] < TOL_IMAGE.get(like, TOL_IMAGE_DEFAULT), dev
-    return fn, r, lay, traj
+    return r, lay, traj
 
 
 def test_mjx_matches_mujoco_c_and_priors_are_valid():
-    fn, r, lay, traj = _check_mjx_vs_c("open_drawer")
+    r, lay, traj = _check_mjx_vs_c("open_drawer")
     p = r.priors
     assert p.wrist_pos.shape == (STEPS, 3) and p.keypoints_2d.shape == (STEPS, 1, 2)
     assert p.object_box.shape == (STEPS, 4) and p.contact.shape == (STEPS,)
@@ -119,10 +150,8 @@ def test_mjx_matches_mujoco_c_and_priors_are_valid():
     assert float(r.progress[-1]) > 0.02  # the drawer moved
     # the robot prior tracks the commanded trajectory
     assert np.abs(np.asarray(p.wrist_pos) - np.asarray(traj[:, :3])).max() < 0.02
-    # a second call with new values compiles nothing
-    lay2, traj2 = _layout_and_traj("open_drawer", 1, 100)
-    fn(lay2, traj2[40:60])
-    assert fn._cache_size() == 1
+    # a second call with new values (layout seed 1001) compiles nothing
+    assert int(r.cache_size) == 1
 
 
 @pytest.mark.slow
@@ -248,3 +277,39 @@ def test_scripted_executions_hold_and_shift_the_reference():
         np.broadcast_to(TASKS["open_drawer"].offset, (64, 3)),
         atol=1e-6,
     )
+
+
+@pytest.mark.parametrize("accelerator", [False, True])
+def test_mjx_simulator_batches_segments_on_an_accelerator_only(monkeypatch, accelerator):
+    """The host's MJX simulator: on the CPU each segment is its own call (rows bit for bit what
+    that segment alone gives); on an accelerator all rows run in one call, padded to a power
+    of two with copies of row 0 that never shrinks (one compile for a run's shapes), and the
+    rows given come back. The MJX program is replaced by a row-wise stand-in that records its
+    batch sizes."""
+    seen = []
+
+    def fake_batched_rollout(task, steps, substeps):
+        def run(lays, trajs, q0s=None, cams=None):
+            seen.append(int(trajs.shape[0]))
+            return {"x": trajs.sum((1, 2)) + lays.target[:, 0], "q": q0s * 2.0}
+
+        return run
+
+    monkeypatch.setattr(rollout, "make_batched_rollout", fake_batched_rollout)
+    monkeypatch.setattr(rollout, "default_rollouts", lambda: "mjx" if accelerator else "c")
+    sim = rollout.make_batched_simulator("grasp", 4, 2, "mjx")
+    keys = jax.random.split(jax.random.PRNGKey(0), 5)
+    lays = jax.vmap(lambda k: scenes.sample_layout("grasp", k))(keys)
+    trajs = jax.random.normal(jax.random.PRNGKey(1), (5, 4, 7))
+    q0s = jax.random.normal(jax.random.PRNGKey(2), (5, 6))
+    out = sim(lays, trajs, q0s, segments=[2, 3])
+    assert seen == ([8] if accelerator else [2, 3])
+    np.testing.assert_array_equal(
+        np.asarray(out["x"]), np.asarray(trajs.sum((1, 2)) + lays.target[:, 0])
+    )
+    np.testing.assert_array_equal(np.asarray(out["q"]), np.asarray(q0s * 2.0))
+    seen.clear()
+    out1 = sim(*jax.tree.map(lambda x: x[:1], (lays, trajs, q0s)))
+    assert seen == [8 if accelerator else 1] and out1["x"].shape == (1,)
+    with pytest.raises(ValueError, match="segments"):
+        sim(lays, trajs, q0s, segments=[2, 2])

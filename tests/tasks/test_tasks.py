@@ -9,8 +9,6 @@ MJX-vs-C comparison of `tests/sim/test_rollout.py` on it.
 """
 
 import dataclasses
-import re
-from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -21,6 +19,7 @@ from cia_jax import tasks
 from cia_jax.hardware import safety
 from cia_jax.sim import reference, scenes
 from cia_jax.tasks import LAYOUT_RANGES, TASKS
+from tests.sim.mjx_proc import readme_block
 from tests.sim.test_rollout import _check_mjx_vs_c, _check_scripted_reference
 
 PAPER_TASKS = ("grasp", "open_drawer", "close_drawer", "open_fridge", "close_fridge", "wipe")
@@ -103,17 +102,11 @@ def test_every_task_is_complete(task):
     _check_task_is_complete(task)
 
 
-def _readme_block(title: str) -> str:
-    text = (Path(__file__).parents[2] / "README.md").read_text()
-    section = text.split(f"## {title}\n", 1)[1].split("\n## ", 1)[0]
-    return re.findall(r"```python\n(.*?)```", section, flags=re.S)[0]
-
-
 def test_a_seventh_task_is_a_few_lines_and_runs_in_mjx_and_c(capsys):
     """The README's variant: registered in a few lines, it samples, lays out and runs like the
     six; its scripted reference succeeds in MuJoCo C (shifted, it fails) and MJX agrees with C
     within the tolerances of the task it varies."""
-    block = _readme_block("Add a task")
+    block = readme_block("Add a task")
     assert len(block.strip().splitlines()) <= 20
     try:
         exec(compile(block, "README.md", "exec"), {})
@@ -125,7 +118,7 @@ def test_a_seventh_task_is_a_few_lines_and_runs_in_mjx_and_c(capsys):
         assert np.all((z >= -0.08) & (z <= -0.04))  # below the paper drawers' lowest (-0.02)
         _check_task_is_complete(task)
         _check_scripted_reference(task, (0, 1), shifted_fails=True)
-        _check_mjx_vs_c(task, like="open_drawer")
+        _check_mjx_vs_c(task, like="open_drawer", readme_task=True)
     finally:
         if "open_low_drawer" in TASKS:
             tasks.unregister("open_low_drawer")
