@@ -23,7 +23,22 @@ import jax
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[2]
-STEPS, SUBSTEPS, ROWS = 20, 10, (40, 60)  # the window `_check_mjx_vs_c` compares
+STEPS, SUBSTEPS = 20, 10  # the window `_check_mjx_vs_c` compares: 200 physics steps
+REF_ROWS, FIRST_ROW = 100, 40  # rows 40-60 of the 100-row reference
+
+
+def layout_and_traj(task: str, seed: int, steps: int):
+    """The checks' scene: layout seed `1000 + seed` and its `steps`-row scripted reference."""
+    from cia_jax.sim import reference, scenes
+
+    lay = scenes.sample_layout(task, jax.random.PRNGKey(1000 + seed))
+    return lay, reference.reference_trajectory(task, lay, steps)
+
+
+def window(task: str, seed: int):
+    """`(layout, traj [STEPS, 7])`: the rows of the reference the MJX-vs-C checks roll out."""
+    lay, traj = layout_and_traj(task, seed, REF_ROWS)
+    return lay, traj[FIRST_ROW : FIRST_ROW + STEPS]
 
 
 def readme_block(title: str) -> str:
@@ -35,18 +50,14 @@ def readme_block(title: str) -> str:
 
 def rollout_arrays(task: str) -> dict:
     """The MJX rollout's arrays (see the module docstring) as numpy."""
-    from cia_jax.sim import reference, rollout, scenes
-
-    def window(seed):
-        lay = scenes.sample_layout(task, jax.random.PRNGKey(1000 + seed))
-        return lay, reference.reference_trajectory(task, lay, 100)[ROWS[0] : ROWS[1]]
+    from cia_jax.sim import rollout
 
     fn = rollout.make_rollout(task, STEPS, SUBSTEPS)
-    lay, traj = window(0)
+    lay, traj = window(task, 0)
     t0 = time.time()
     r = jax.block_until_ready(fn(lay, traj))
     seconds = time.time() - t0
-    fn(*window(1))
+    fn(*window(task, 1))
     p = r.priors
     return {
         "q": r.q,
@@ -70,10 +81,7 @@ def main(argv: list[str]) -> int:
         jax.config.update("jax_compilation_cache_dir", cache)
     if "--readme-task" in flags:
         exec(compile(readme_block("Add a task"), "README.md", "exec"), {})
-    arrays = {k: np.asarray(v) for k, v in rollout_arrays(task).items()}
-    tmp = Path(f"{out}.tmp.npz")
-    np.savez(tmp, **arrays)
-    tmp.replace(out)
+    np.savez(out, **{k: np.asarray(v) for k, v in rollout_arrays(task).items()})
     return 0
 
 

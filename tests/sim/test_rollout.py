@@ -23,7 +23,7 @@ from cia_jax.sim import camera, model, reference, rollout, scenes
 from cia_jax.tasks import TASKS
 from tests.sim import mjx_proc
 
-STEPS, SUBSTEPS = 20, 10  # 200 physics steps
+STEPS, SUBSTEPS = mjx_proc.STEPS, mjx_proc.SUBSTEPS  # 20 rows x 10 substeps: 200 physics steps
 # MJX vs MuJoCo C on the same model, layout and controls, rows 40-60 of the reference (the
 # contact-rich part: closing on the object / handle / board and moving it), 200 physics steps.
 # The controller is open loop in the commanded joints, so q_cmd is identical by construction
@@ -64,9 +64,7 @@ CONTACT_CRITICAL = ("grasp", "open_drawer", "open_fridge", "wipe")
 REF_STEPS = 100  # 4 s at 10 substeps
 
 
-def _layout_and_traj(task, seed, steps):
-    lay = scenes.sample_layout(task, jax.random.PRNGKey(1000 + seed))
-    return lay, reference.reference_trajectory(task, lay, steps)
+_layout_and_traj = mjx_proc.layout_and_traj
 
 
 def _mjx_rollout(task, readme_task=False):
@@ -98,9 +96,7 @@ def _check_mjx_vs_c(task, like=None, readme_task=False):
     `like` (default `task`: a variant takes those of the task it varies). The MJX side runs
     in a subprocess (`_mjx_rollout`; `readme_task`: the README's variant registered there)."""
     like = task if like is None else like
-    assert (STEPS, SUBSTEPS) == (mjx_proc.STEPS, mjx_proc.SUBSTEPS)
-    lay, traj = _layout_and_traj(task, 0, 100)
-    traj = traj[mjx_proc.ROWS[0] : mjx_proc.ROWS[1]]
+    lay, traj = mjx_proc.window(task, 0)
     t0 = time.time()
     r = _mjx_rollout(task, readme_task)
     t_mjx = time.time() - t0
