@@ -3,16 +3,29 @@ of a run's minutes: two synthetic demonstrations, an IAAformer at its initial pa
 the scripted reference trajectory of trial 0's layout executed on `SimRobot` through the host
 loop's own `TrialRunner.execute` (so the log, the rewards and the perturbed scene are what a
 run records), as `G(v_init)` and as the policies of iterations 1 and 2 (another actuation
-delay each). Then the videos, `results.json` and the report, as `pipeline.run` writes them."""
+delay each). Then the videos, `results.json` and the report, as `pipeline.run` writes them.
+
+`python -m tests.run_workdir DIR` builds it in a process of its own, which keeps its compiles
+in the persistent cache as `experiments.run` does (`tests/video/` uses it that way: the
+fixture's 87-145 s in a fresh-clone CI run were almost all XLA compilation)."""
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
 import jax
 import jax.numpy as jnp
 
 TASK = "grasp"
+
+
+def config():
+    from experiments import configs
+
+    return configs.replace(
+        configs.get_config(TASK, quick=True), trials=1, **{"adapt.reward_demos": 2}
+    )
 
 
 def build(workdir: Path) -> dict:
@@ -24,11 +37,9 @@ def build(workdir: Path) -> dict:
     from cia_jax.priors.format import pad_batch
     from cia_jax.priors.synthetic import generate_videos
     from cia_jax.sim.reference import reference_trajectory
-    from experiments import configs, pipeline, report, video
+    from experiments import pipeline, report, video
 
-    cfg = configs.replace(
-        configs.get_config(TASK, quick=True), trials=1, **{"adapt.reward_demos": 2}
-    )
+    cfg = config()
     humans = generate_videos(TASK, 2, 0)
     acfg = align_train.get_config(quick=True, task=TASK, seed=0)
     params = align_train.init_state(acfg, jax.random.key(0)).params
@@ -80,3 +91,10 @@ def build(workdir: Path) -> dict:
     )
     page = report.write_report(workdir, lambda s: None)
     return {"cfg": cfg, "log": log, "page": page, "workdir": workdir}
+
+
+if __name__ == "__main__":
+    from experiments.pipeline import enable_compilation_cache
+
+    enable_compilation_cache()
+    build(Path(sys.argv[1]))

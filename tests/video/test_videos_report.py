@@ -3,10 +3,11 @@
 frame count and size, the report is self-contained and loads in headless Chromium with every
 video playable, and the TensorBoard event files hold the curves' values.
 
-These tests render with MuJoCo's EGL renderer (Mesa's llvmpipe, an LLVM of its own) inside the
-pytest process, so they live in `tests/video/`, which pytest collects last: in three fresh-clone
-CI runs the process crashed (segmentation fault inside XLA:CPU's compile or executable
-serialisation) in the TrajGAN tests collected right after them, never before them.
+The workdir is built, and its videos rendered with MuJoCo's EGL renderer (Mesa's llvmpipe, an
+LLVM of its own), in a subprocess. When they rendered inside the pytest process, three
+fresh-clone CI runs crashed (segmentation fault inside XLA:CPU's compile or executable
+serialisation) in the TrajGAN tests collected right after them, never before them; they still
+live in `tests/video/`, which pytest collects last.
 """
 
 from __future__ import annotations
@@ -15,6 +16,9 @@ import json
 import re
 import shutil
 import struct
+import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -25,7 +29,25 @@ from tests import run_workdir
 
 @pytest.fixture(scope="module")
 def run(tmp_path_factory):
-    return run_workdir.build(tmp_path_factory.mktemp("run") / "work")
+    """The workdir, built in a subprocess (`python -m tests.run_workdir`, whose compiles the
+    persistent test cache keeps); its log read back here."""
+    from cia_jax.adapt.log import ExecutionLog
+
+    work = tmp_path_factory.mktemp("run") / "work"
+    r = subprocess.run(
+        [sys.executable, "-m", "tests.run_workdir", str(work)],
+        capture_output=True,
+        text=True,
+        timeout=1200,
+        cwd=Path(__file__).resolve().parents[2],
+    )
+    assert r.returncode == 0, r.stderr[-3000:]
+    return {
+        "cfg": run_workdir.config(),
+        "log": ExecutionLog(work / "executions.jsonl", writable=False),
+        "page": work / "report.html",
+        "workdir": work,
+    }
 
 
 def _index(run):
@@ -162,9 +184,6 @@ def test_the_browser_check_sees_console_errors_and_unplayable_videos(tmp_path):
 
 
 def test_run_cli_offers_no_video():
-    import subprocess
-    import sys
-
     r = subprocess.run(
         [sys.executable, "-m", "experiments.run", "--help"],
         capture_output=True,
