@@ -141,7 +141,18 @@ def _wrist_targets(plan, times, t_app, t_knots, u_knots):
         u = jnp.interp(t - t_app, t_knots, u_knots)
         pr, rr, cr = _ref_at(plan, u)
         approach = t < t_app
-        pos = jnp.where(approach, plan["home"] + (p0 - plan["home"]) * s, pr)
+        home, via = plan["home"], plan["via"]
+        # Straight from the rest pose, or along the two straight legs through `via` (by arc
+        # length: the path never leaves the box of its three points, as a curve would).
+        l1, l2 = jnp.linalg.norm(via - home), jnp.linalg.norm(p0 - via)
+        arc = s * (l1 + l2)
+        legs = jnp.where(
+            arc <= l1,
+            home + (via - home) * (arc / jnp.maximum(l1, 1e-6)),
+            via + (p0 - via) * jnp.clip((arc - l1) / jnp.maximum(l2, 1e-6), 0.0, 1.0),
+        )
+        line = home + (p0 - home) * s
+        pos = jnp.where(approach, jnp.where(plan["has_via"] > 0.5, legs, line), pr)
         rot = jnp.where(approach, _slerp(plan["home_rot"], r0, s), rr)
         contact = jnp.where(approach, 0.0, cr)
         phase = jnp.where(approach, 0, jnp.where(u < u_on, 1, jnp.where(u <= u_end, 2, 3)))
@@ -221,6 +232,7 @@ def _render(plan: dict, key: jax.Array) -> dict:
     # Timing: an approach from the rest pose, then the task motion under a random monotone
     # time warp (per-segment speeds) with random pauses.
     t_app = jax.random.uniform(k[0], (), minval=0.4, maxval=0.8)
+    t_app = jnp.where(plan["has_via"] > 0.5, 1.5 * t_app, t_app)  # the way round takes longer
     dur = jax.random.uniform(k[1], (), minval=1.6, maxval=2.6)
     seg = dur / N_WARP / jax.random.uniform(k[2], (N_WARP,), minval=0.6, maxval=1.5)
     pause = jnp.where(jax.random.uniform(k[3], (N_WARP,)) < 0.2, 0.35, 0.0)

@@ -237,8 +237,10 @@ class Task(abc.ABC):
         """How the object moves in a human demonstration: `corners [8, 3]` of its box at the
         start, `attach [3]` (axes along which it follows the hand), `hinge` (1: it swings
         about `hinge_pos [3]` from `angles[0]` to `angles[1]`), `marks [N_MARKS, 3]` and
-        `wipe` (1: the box is the marks not yet wiped, `wipe.remaining_marks_points`) and `tip [3]`
-        (the tool-frame offset of the point that erases marks, zero but for wiping)."""
+        `wipe` (1: the box is the marks not yet wiped, `wipe.remaining_marks_points`), `tip [3]`
+        (the tool-frame offset of the point that erases marks, zero but for wiping) and `via
+        [3]` with `has_via` (1: the hand's approach from the rest pose passes through `via`
+        instead of going straight to the first reference pose, to get round the object)."""
 
 
 def box_corners(center: jax.Array, half) -> jax.Array:
@@ -260,6 +262,8 @@ def demo_object(corners, **parts) -> dict:
         marks=jnp.zeros((N_MARKS, 3)),
         wipe=jnp.array(0.0),
         tip=jnp.zeros(3),
+        via=jnp.zeros(3),
+        has_via=jnp.array(0.0),
         corners=corners,
     )
     out.update(parts)

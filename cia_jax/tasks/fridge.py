@@ -40,6 +40,15 @@ DOOR_OPEN_TARGET = 1.25  # radians the scripted opening aims for (success needs 
 DOOR_CLOSE_TARGET = -0.06  # radians the scripted closing aims for (success needs < 5 deg;
 # aiming past closed, into the hinge stop at -0.05, keeps pushing where the grip lags)
 FRIDGE_PRE = 0.05  # metres the hand starts behind the handle, against the palm normal
+# Closing: the hand rests on the door's inner side, so the demonstrator's approach goes round
+# the door's free edge to the handle's outer side: through a point this far beyond the edge
+# along the door and out from its outer face (metres), at no less than `CLOSE_VIA_X_MIN` (the
+# safety box reaches x = -0.035). The straight approach from the rest pose runs into the
+# handle and swings the door open: the scripted reference after a 16-row approach on 30 novel
+# layouts, MuJoCo C: straight 0.00 success, two legs through this point 0.70 (0.67-0.73 for
+# 0.12-0.25 along x 0.06-0.20 out; 0.13 for 0.12 x 0.06; the reference alone, no approach, 0.87).
+CLOSE_VIA = (0.15, 0.10)
+CLOSE_VIA_X_MIN = 0.0
 
 OPEN_RANGES = {
     "handle_x": (0.42, 0.50),
@@ -215,7 +224,15 @@ class Fridge(Task):
             + jnp.stack([0.0, 0.0, closed[2] - hinge[2]])
         )
         door = jax.vmap(lambda c: hinge + rot_z(a0) @ (c - hinge))(door)
-        return demo_object(door, hinge=jnp.array(1.0), hinge_pos=hinge, angles=jnp.stack([a0, a1]))
+        parts = dict(hinge=jnp.array(1.0), hinge_pos=hinge, angles=jnp.stack([a0, a1]))
+        if self.closing:
+            r = rot_z(a0)
+            edge = hinge + r @ jnp.stack([0.0, lay.door_width + 0.03, 0.0])
+            along, out = CLOSE_VIA
+            via = edge + r @ jnp.array([-out, along, 0.0])
+            via = jnp.stack([jnp.maximum(via[0], CLOSE_VIA_X_MIN), via[1], lay.target[2]])
+            parts.update(via=via, has_via=jnp.array(1.0))
+        return demo_object(door, **parts)
 
 
 _FRIDGE = dict(phase_times=(0.42, 0.9), offset=(0.0, -0.05, 0.0))

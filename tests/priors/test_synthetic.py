@@ -54,3 +54,28 @@ def test_layouts_and_viewpoints_vary():
     assert np.std(np.arctan2(d[:, 1], d[:, 0])) > 0.2
     wrist = np.stack([v["wrist_pos"][0] for v in videos])
     assert wrist.std(axis=0).max() < 0.05  # ... but not the anchor-relative 3D start
+
+
+def test_close_fridge_demonstrator_goes_round_the_open_door():
+    """The rest pose is on the open door's inner side and the door is closed from the handle's
+    outer side: the demonstrated approach goes round the door's free edge, clear of the edge
+    and the handle (the straight approach passed 0.4-3.9 cm from them, median 1.6 cm over
+    these 8 layouts; a robot following it runs into the handle and swings the door open: 0 of
+    30 scripted closings succeed after a straight approach, 21 of 30 after this one)."""
+    import jax
+
+    from cia_jax.kinematics.rotations import rot_z
+    from cia_jax.priors.synthetic import video_on_layout
+    from cia_jax.tasks import get
+
+    t, clear = get("close_fridge"), []
+    for i in range(8):
+        lay = t.sample_layout(jax.random.PRNGKey(i))
+        p = video_on_layout("close_fridge", lay, jax.random.PRNGKey(100 + i))
+        wrist = np.asarray(p.wrist_pos)[np.asarray(p.phase) == 0]
+        along = np.array([0.0, float(lay.door_width) + 0.03, 0.0])
+        edge = np.asarray(t.hinge_pos(lay)) + np.asarray(rot_z(lay.angle)) @ along
+        clear.append(
+            min(np.linalg.norm((wrist - x)[:, :2], axis=1).min() for x in (lay.target, edge))
+        )
+    assert min(clear) > 0.02 and np.median(clear) > 0.03, np.round(clear, 3)
