@@ -8,8 +8,8 @@ scripted reference (`Task.reference`, 48 rows, starting at the pre-grasp pose on
 outer side) after a 16-row min-jerk approach from the mean rest pose (`tasks.HOME_RANGES`),
 the hand already oriented as at the pre-grasp pose and open; the approach goes straight, or
 along the two legs through the demonstrator's waypoint (`Fridge.demo_object(layout)["via"]`,
-by arc length, as `priors.synthetic` moves the demonstrator's hand). The reference alone
-(64 rows, no approach) for comparison. Prints the success rate and how often the door was
+`tasks.motion.two_legs`, as `priors.synthetic` moves the demonstrator's hand). The reference
+alone (64 rows, no approach) for comparison. Prints the success rate and how often the door was
 swung open (its angle 0.1 rad above the start at some row) per variant; writes
 `OUT/close_fridge_approach.json` with `--out`.
 """
@@ -29,29 +29,18 @@ TASK = "close_fridge"
 APPROACH_ROWS = 16
 
 
-def _min_jerk(s):
-    s = np.clip(s, 0.0, 1.0)
-    return s**3 * (10 - 15 * s + 6 * s**2)
-
-
 def approach_then_reference(layout, home: np.ndarray, via: np.ndarray | None) -> np.ndarray:
     """`[APPROACH_ROWS + 48, 7]`: the approach from `home` (through `via`, if given), then the
     scripted reference of `layout`."""
-    from cia_jax.tasks import get
+    from cia_jax.tasks import get, motion
 
     ref = np.asarray(get(TASK).reference(layout, 48))
     pre = ref[0, :3]
-    s = _min_jerk(np.linspace(0.0, 1.0, APPROACH_ROWS + 1)[:-1])[:, None]
+    s = np.asarray(motion.min_jerk(np.linspace(0.0, 1.0, APPROACH_ROWS + 1)[:-1]))[:, None]
     if via is None:
         pos = home + (pre - home) * s
     else:
-        l1, l2 = np.linalg.norm(via - home), np.linalg.norm(pre - via)
-        arc = s * (l1 + l2)
-        pos = np.where(
-            arc <= l1,
-            home + (via - home) * (arc / l1),
-            via + (pre - via) * np.clip((arc - l1) / l2, 0.0, 1.0),
-        )
+        pos = np.asarray(motion.two_legs(home, via, pre, s))
     rot = np.repeat(ref[:1, 3:6], APPROACH_ROWS, 0)
     approach = np.concatenate([pos, rot, np.zeros((APPROACH_ROWS, 1))], axis=1)
     return np.concatenate([approach, ref], axis=0).astype(np.float32)

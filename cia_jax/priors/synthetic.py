@@ -33,7 +33,7 @@ from cia_jax.priors import kinematics as kin
 from cia_jax.priors.camera import sample_camera
 from cia_jax.priors.format import Priors, priors_from_arrays
 from cia_jax.priors.smoothing import smooth_priors_arrays
-from cia_jax.tasks import N_MARKS, wipe
+from cia_jax.tasks import N_MARKS, motion, wipe
 
 TASKS = task_defs.TASKS
 FPS = 30.0
@@ -102,11 +102,6 @@ def _slerp(r0, r1, s):
     return r0 @ axis_angle_to_matrix(rel * s)
 
 
-def _min_jerk(s):
-    s = jnp.clip(s, 0.0, 1.0)
-    return s**3 * (10 - 15 * s + 6 * s**2)
-
-
 def _ref_at(plan, u):
     """Reference pose `(pos [3], rot [3,3], contact)` at normalised time u in [0, 1]."""
     x = jnp.clip(u, 0.0, 1.0) * (REF_SAMPLES - 1)
@@ -137,20 +132,13 @@ def _wrist_targets(plan, times, t_app, t_knots, u_knots):
     p0, r0, _ = _ref_at(plan, 0.0)
 
     def frame(erased, t):
-        s = _min_jerk(t / t_app)
+        s = motion.min_jerk(t / t_app)
         u = jnp.interp(t - t_app, t_knots, u_knots)
         pr, rr, cr = _ref_at(plan, u)
         approach = t < t_app
-        home, via = plan["home"], plan["via"]
-        # Straight from the rest pose, or along the two straight legs through `via` (by arc
-        # length: the path never leaves the box of its three points, as a curve would).
-        l1, l2 = jnp.linalg.norm(via - home), jnp.linalg.norm(p0 - via)
-        arc = s * (l1 + l2)
-        legs = jnp.where(
-            arc <= l1,
-            home + (via - home) * (arc / jnp.maximum(l1, 1e-6)),
-            via + (p0 - via) * jnp.clip((arc - l1) / jnp.maximum(l2, 1e-6), 0.0, 1.0),
-        )
+        home = plan["home"]
+        # Straight from the rest pose, or along the two straight legs through `via`.
+        legs = motion.two_legs(home, plan["via"], p0, s)
         line = home + (p0 - home) * s
         pos = jnp.where(approach, jnp.where(plan["has_via"] > 0.5, legs, line), pr)
         rot = jnp.where(approach, _slerp(plan["home_rot"], r0, s), rr)

@@ -57,3 +57,22 @@ def assemble(steps, times, pos, rots, grip) -> jax.Array:
     p = interp(steps, times, jnp.stack(pos))
     g = interp(steps, times, jnp.asarray(grip)[:, None])
     return jnp.concatenate([p, rots, g], axis=1)
+
+
+def min_jerk(s):
+    """Min-jerk progress `10 s^3 - 15 s^4 + 6 s^5` of a fraction `s` (clipped to [0, 1])."""
+    s = jnp.clip(s, 0.0, 1.0)
+    return s**3 * (10 - 15 * s + 6 * s**2)
+
+
+def two_legs(start, via, end, s):
+    """The point at fraction `s` of the arc length along the straight legs `start -> via ->
+    end` (`[3]` points; `s` broadcasts, e.g. `[N, 1]`). The path never leaves the box of its
+    three points, as a curve through `via` would."""
+    l1, l2 = jnp.linalg.norm(via - start), jnp.linalg.norm(end - via)
+    arc = s * (l1 + l2)
+    return jnp.where(
+        arc <= l1,
+        start + (via - start) * (arc / jnp.maximum(l1, 1e-6)),
+        via + (end - via) * jnp.clip((arc - l1) / jnp.maximum(l2, 1e-6), 0.0, 1.0),
+    )
