@@ -127,11 +127,21 @@ def test_killed_run_resumes_from_last_checkpoint(tmp_path):
     assert epochs == [1, 2, 3, 4]
     # keep=2: only the last two checkpoints remain.
     assert sorted(p.name for p in (killed / "ckpt").iterdir() if p.name.isdigit()) == ["3", "4"]
-    # The resumed run ends where an uninterrupted run (same config and seed) ends.
-    from tests.align.align_fixtures import make_video
-
-    rng = np.random.default_rng(0)
-    videos = [make_video(rng, int(n)) for n in rng.integers(40, 56, size=6)]
-    state = train.train(train.get_config(**TINY), tmp_path / "fresh", videos)
-    fresh = np.concatenate([np.ravel(x) for x in jax.tree.leaves(state.params)])
-    np.testing.assert_allclose(np.load(killed / "final.npy"), fresh, rtol=1e-5, atol=1e-6)
+    # The resumed run ends where an uninterrupted run (same config and seed) ends. That run is
+    # a third process, so it reads the first one's compiles from the persistent test cache
+    # (in this process it compiled everything again: 30-40 s of a fresh-clone suite).
+    fresh = tmp_path / "fresh"
+    r = subprocess.run(
+        [sys.executable, script, fresh, "fresh"], env=env, cwd=ROOT, capture_output=True, text=True
+    )
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert "resumed" not in r.stderr
+    assert [json.loads(x)["epoch"] for x in (fresh / "metrics.jsonl").read_text().splitlines()] == [
+        1,
+        2,
+        3,
+        4,
+    ]
+    np.testing.assert_allclose(
+        np.load(killed / "final.npy"), np.load(fresh / "final.npy"), rtol=1e-5, atol=1e-6
+    )
