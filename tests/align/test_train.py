@@ -106,42 +106,40 @@ def test_killed_run_resumes_from_last_checkpoint(tmp_path):
     script = tmp_path / "run.py"
     script.write_text(SCRIPT)
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
+
+    def run(workdir, mode):
+        return subprocess.run(
+            [sys.executable, script, workdir, mode],
+            env=env,
+            cwd=ROOT,
+            capture_output=True,
+            text=True,
+        )
+
+    def epochs(workdir):
+        return [
+            json.loads(x)["epoch"] for x in (workdir / "metrics.jsonl").read_text().splitlines()
+        ]
+
     killed = tmp_path / "killed"
-    r = subprocess.run(
-        [sys.executable, script, killed, "kill"], env=env, cwd=ROOT, capture_output=True, text=True
-    )
+    r = run(killed, "kill")
     assert r.returncode == -9, r.stderr[-2000:]
-    epochs = [json.loads(x)["epoch"] for x in (killed / "metrics.jsonl").read_text().splitlines()]
-    assert epochs == [1, 2]
+    assert epochs(killed) == [1, 2]
     assert sorted(p.name for p in (killed / "ckpt").iterdir() if p.name.isdigit()) == ["1", "2"]
-    r = subprocess.run(
-        [sys.executable, script, killed, "resume"],
-        env=env,
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-    )
+    r = run(killed, "resume")
     assert r.returncode == 0, r.stderr[-2000:]
     assert "resumed from checkpoint epoch 2" in r.stderr
-    epochs = [json.loads(x)["epoch"] for x in (killed / "metrics.jsonl").read_text().splitlines()]
-    assert epochs == [1, 2, 3, 4]
+    assert epochs(killed) == [1, 2, 3, 4]
     # keep=2: only the last two checkpoints remain.
     assert sorted(p.name for p in (killed / "ckpt").iterdir() if p.name.isdigit()) == ["3", "4"]
     # The resumed run ends where an uninterrupted run (same config and seed) ends. That run is
     # a third process, so it reads the first one's compiles from the persistent test cache
     # (in this process it compiled everything again: 30-40 s of a fresh-clone suite).
     fresh = tmp_path / "fresh"
-    r = subprocess.run(
-        [sys.executable, script, fresh, "fresh"], env=env, cwd=ROOT, capture_output=True, text=True
-    )
+    r = run(fresh, "fresh")
     assert r.returncode == 0, r.stderr[-2000:]
     assert "resumed" not in r.stderr
-    assert [json.loads(x)["epoch"] for x in (fresh / "metrics.jsonl").read_text().splitlines()] == [
-        1,
-        2,
-        3,
-        4,
-    ]
+    assert epochs(fresh) == [1, 2, 3, 4]
     np.testing.assert_allclose(
         np.load(killed / "final.npy"), np.load(fresh / "final.npy"), rtol=1e-5, atol=1e-6
     )
