@@ -42,25 +42,36 @@ def _no_persistent_cache_in_process():
 # on one worker (its module fixtures are built once), and so does all of tests/trajgan, whose
 # files share the session-scoped trained generator (`tests/trajgan/conftest.py`).
 _SHARED_DIRS = ("trajgan",)
-# Files sharing a session fixture (the tiny reference run of `tests/e2e/conftest.py`).
-_SHARED_FILES = {"e2e/test_crash_resume.py": "e2e-tiny", "e2e/test_together.py": "e2e-tiny"}
+# Files sharing a session fixture (the tiny reference run of `tests/e2e/conftest.py`), and
+# files planning the same recorded 64-row grasp at the same period (`feasible_plans`, the start
+# branch, the safety checks' IK: 20-30 s of compiles a worker, paid once when they share one).
+_SHARED_FILES = {
+    "e2e/test_crash_resume.py": "e2e-tiny",
+    "e2e/test_together.py": "e2e-tiny",
+    "adapt/test_start_joints.py": "ik-plans",
+    "adapt/test_feasible.py": "ik-plans",
+    "hardware/test_realman.py": "ik-plans",
+}
 
 
 # The longest groups start first (longest-first keeps both workers busy to the end): their
-# worker-seconds in a full `make test` on the 2-core Zen 4 VM, 2026-12-21 (`--junitxml`, summed
-# per group): the tiny-run group 315 s, sim/test_rollout 319 s, tests/trajgan 282 s,
-# align/test_train 254 s, tasks/test_tasks 180 s, the video report 131 s, parallel 129 s,
-# start_joints 102 s, feasible 99 s. xdist hands out groups in collection order.
+# worker-seconds in a full `make test` on the 2-core Zen 3 VM in its slow state, 2026-12-22
+# (summed per group from per-test wall times, before the ik-plans group): the tiny-run group
+# 280 s, the ik-plans files 308 s (start_joints 143, realman 90, feasible 75), tests/trajgan
+# 214 s, sim/test_rollout 188 s, align/test_train 153 s, parallel 100 s, priors/test_synthetic
+# 86 s, tasks/test_tasks 80 s; every other group under 60 s. xdist hands out groups in
+# collection order only with `--no-loadscope-reorder` (pyproject's addopts): by default
+# pytest-xdist >= 3.7 reorders the groups by their number of tests, which sent the two-test
+# tiny-run group out last (that worker finished 240 s after the other).
 _FIRST = (
+    "adapt/test_start_joints.py",  # the ik-plans group's first file
     "e2e/test_crash_resume.py",
-    "sim/test_rollout.py",
     "trajgan/test_trajgan_train.py",
+    "sim/test_rollout.py",
     "align/test_train.py",
-    "tasks/test_tasks.py",
-    "video/test_videos_report.py",
     "parallel/test_parallel.py",
-    "adapt/test_start_joints.py",
-    "adapt/test_feasible.py",
+    "priors/test_synthetic.py",
+    "tasks/test_tasks.py",
 )
 
 

@@ -16,7 +16,7 @@ from cia_jax.hardware.sim_robot import SimRobot
 from cia_jax.kinematics import rm65
 from cia_jax.sim import model, reference, scenes
 
-STEPS = 24
+STEPS = 64  # the recorded grasp plans of test_start_joints / test_realman have 64 rows too
 SUBSTEPS = 20
 DT = SUBSTEPS * model.TIMESTEP  # 0.08 s a row
 
@@ -28,7 +28,9 @@ def _reference(task="open_drawer", seed=3):
 
 def test_plan_of_a_slow_trajectory_is_the_trajectory():
     traj = _reference()
-    slow = np.repeat(traj, 4, axis=0)[::2][: 2 * STEPS]  # twice as slow, 48 rows
+    # Twice as slow: the first half of the motion over the STEPS rows (the plans' one shape in
+    # this file, so one compile of `feasible_plans`).
+    slow = np.repeat(traj, 4, axis=0)[::2][:STEPS]
     plan = np.asarray(feasible.feasible_plans(jnp.asarray(slow[None]), DT)[0])
     err = np.linalg.norm(plan[:, :3] - slow[:, :3], axis=1)
     assert err[1:].max() < 0.01, err.max()  # tracked within a centimetre after the first row
