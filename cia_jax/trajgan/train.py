@@ -210,7 +210,18 @@ def train_chunk(
     return state, jax.tree.map(jnp.mean, metrics)
 
 
-_train_chunk_jit = jax.jit(train_chunk, static_argnums=0)
+_train_chunk_compiled = jax.jit(train_chunk, static_argnums=0)
+
+
+def _train_chunk_jit(
+    config: TrajGANConfig, state: TrainState, data: jax.Array, key: jax.Array
+) -> tuple[TrainState, dict]:
+    """`train_chunk`, jitted with the config as its static key less the fields the chunk's
+    program does not read (`num_steps`, `checkpoint_every`: the host loop's): a run resumed
+    with another `num_steps`, or a second run of another length, reuses the compiled chunk
+    (compiling it takes 10-15 s on 2 CPU cores)."""
+    key_config = dataclasses.replace(config, num_steps=config.chunk, checkpoint_every=1)
+    return _train_chunk_compiled(key_config, state, data, key)
 
 
 def to_params(config: TrajGANConfig, state: TrainState) -> TrajGANParams:
