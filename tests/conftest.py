@@ -48,6 +48,7 @@ _SHARED_DIRS = ("trajgan",)
 _SHARED_FILES = {
     "e2e/test_crash_resume.py": "e2e-tiny",
     "e2e/test_together.py": "e2e-tiny",
+    "e2e/test_rescore.py": "e2e-tiny",
     "adapt/test_start_joints.py": "ik-plans",
     "adapt/test_feasible.py": "ik-plans",
     "hardware/test_realman.py": "ik-plans",

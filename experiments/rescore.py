@@ -1,0 +1,181 @@
+"""A finished run's executions scored again by other rewards, and how well each ranks them.
+
+python -m experiments.rescore WORKDIR [WORKDIR ...] [--data DIR] [--out FILE.json]
+
+For each `experiments.run` workdir (its `config.json`, the trained IAAformer in `iaa/`, the
+execution log `executions.jsonl`, `results.json` of a finished run) the human demonstrations
+are made again as the run made them (the config's synthetic stream, or `--data` for a run on
+recorded priors), every scored execution's logged robot priors are embedded again, and each
+execution is scored, against the demonstrations its trial drew (the trial's reward key,
+`experiments.video.reward_key`), by:
+
+- `recorded`: the reward in the log;
+- `two_sided`: the default reward recomputed; it equals `recorded` up to the log's rounding of
+  the priors to 5 decimals (the largest difference is reported: `max_recompute_error`);
+- `one_sided`: the paper's Eq. reward (robot -> human);
+- `human_to_robot`: the coverage direction alone (`2 two_sided - one_sided`);
+- `two_sided_all_demos`: against every demonstration instead of the trial's draw;
+- `object_change`: no learning and no reward of the method, a diagnostic of what the
+  observation holds: the L1 change of the robot's object box from its first to its last
+  frame (larger ranks higher).
+
+Reported per workdir and score: the ROC AUC against the recorded success within each trial
+(the mean over the trials with both outcomes, as `experiments.reward_auc` reports a log) and
+how often the best-scored TS-CEM candidate of a trial succeeded. A Markdown table on stdout;
+`--out` also writes every execution's scores as JSON (an AUC without a trial of both outcomes
+is `null` there, `nan` in the table). Nothing is trained or executed: a
+workdir without `results.json` (a run that has not finished its learning stages) is refused.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from experiments.reward_auc import reward_ranking
+
+SCORES = (
+    "recorded",
+    "two_sided",
+    "one_sided",
+    "human_to_robot",
+    "two_sided_all_demos",
+    "object_change",
+)
+
+
+def rescore(workdir: Path, data: Path | None = None) -> dict:
+    """`{"workdir", "task", "max_recompute_error", "scores": {name: reward_ranking},
+    "executions": [{"id", "trial", "kind", "success", name: score...}]}` of one workdir."""
+    from cia_jax.adapt.evaluate import unwrap_rotations
+    from cia_jax.adapt.reward import alignment_fitness, embed_batch
+    from cia_jax.priors.format import pad_batch, priors_from_arrays
+    from experiments import configs, pipeline, video
+
+    workdir = Path(workdir)
+    for name in ("config.json", "results.json", "executions.jsonl", "iaa/ckpt"):
+        if not (workdir / name).exists():
+            raise FileNotFoundError(
+                f"{workdir}: no {name} (rescore reads a finished experiments.run workdir)"
+            )
+    cfg = configs.from_dict(
+        json.loads((workdir / "config.json").read_text()), str(workdir / "config.json")
+    )
+    priors, _ = pipeline.load_or_generate_priors(cfg, data)
+    params, mcfg = pipeline.iaaformer_stage(cfg, priors, workdir)  # finished: restored only
+    humans = pad_batch(pipeline.align_priors(cfg, priors))
+    z_h, m_h = embed_batch(params, humans, mcfg), humans.mask
+    n_all = int(z_h.shape[0])
+    lines = (workdir / "executions.jsonl").read_text().splitlines()
+    recs = [r for r in (json.loads(x) for x in lines if x.strip()) if r.get("reward") is not None]
+    out, err = [], 0.0
+    for trial in sorted({r["trial"] for r in recs}):
+        rs = [r for r in recs if r["trial"] == trial]
+        robot = [
+            priors_from_arrays(
+                {k: np.asarray(v, np.float32) for k, v in r["priors"].items()},
+                f"{workdir / 'executions.jsonl'}: execution {r['id']}",
+            )
+            for r in rs
+        ]
+        batch = unwrap_rotations(pad_batch(robot))
+        key = video.reward_key(cfg.seed, trial)
+        fit = lambda n, two, b=batch, k=key: np.asarray(
+            alignment_fitness(params, b, z_h, m_h, k, mcfg, n, two)
+        )
+        two = fit(cfg.adapt.reward_demos, True)
+        one = fit(cfg.adapt.reward_demos, False)
+        every = fit(n_all, True)
+        for n, r in enumerate(rs):
+            box = np.asarray(r["priors"]["object_box"], np.float64)
+            row = {
+                "id": r["id"],
+                "trial": trial,
+                "kind": r["kind"],
+                "success": bool(r["success"]),
+                "recorded": float(r["reward"]),
+                "two_sided": float(two[n]),
+                "one_sided": float(one[n]),
+                "human_to_robot": float(2 * two[n] - one[n]),
+                "two_sided_all_demos": float(every[n]),
+                "object_change": float(np.abs(box[-1] - box[0]).sum()),
+            }
+            err = max(err, abs(row["two_sided"] - row["recorded"]))
+            out.append(row)
+    scores = {s: reward_ranking([{**r, "reward": r[s]} for r in out]) for s in SCORES}
+    return {
+        "workdir": str(workdir),
+        "task": cfg.task,
+        "max_recompute_error": err,
+        "scores": scores,
+        "executions": out,
+    }
+
+
+def markdown(rows: list[dict]) -> str:
+    """One line per workdir and score: within-trial AUC (trials), best-scored candidate."""
+    lines = [
+        "| workdir | task | score | within-trial AUC (trials) | best-scored candidate succeeds |",
+        "|---|---|---|---|---|",
+    ]
+    for row in rows:
+        for s in SCORES:
+            m = row["scores"][s]
+            lines.append(
+                f"| {row['workdir']} | {row['task']} | {s} | {m['auc']:.2f} ({m['auc_trials']}) "
+                f"| {m['top_candidate_success']}/{m['trials_with_candidates']} |"
+            )
+    return "\n".join(lines) + "\n"
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(
+        prog="python -m experiments.rescore", description=__doc__.split("\n")[0]
+    )
+    ap.add_argument("workdirs", nargs="+", type=Path)
+    ap.add_argument("--data", type=Path, default=None, help="the priors folder the runs used")
+    ap.add_argument("--out", type=Path, default=None, help="JSON with every execution's scores")
+    args = ap.parse_args(argv)
+    from experiments.workdir import WorkdirError
+
+    pipeline_cache()
+    rows = []
+    for w in args.workdirs:
+        try:
+            rows.append(rescore(w, args.data))
+        except (FileNotFoundError, ValueError, WorkdirError) as e:  # one line each
+            sys.stderr.write(f"error: {e}\n")
+            return 2
+        print(
+            f"[rescore] {w}: {len(rows[-1]['executions'])} executions, two-sided recomputed "
+            f"within {rows[-1]['max_recompute_error']:.1e} of the log",
+            file=sys.stderr,
+        )
+    if args.out is not None:  # NaN (no trial with both outcomes) as null: strict JSON
+        tmp = args.out.with_name(args.out.name + ".tmp")
+        tmp.write_text(json.dumps(_nan_to_none(rows), indent=1, allow_nan=False))
+        tmp.replace(args.out)
+    print(markdown(rows), end="")
+    return 0
+
+
+def _nan_to_none(x):
+    if isinstance(x, dict):
+        return {k: _nan_to_none(v) for k, v in x.items()}
+    if isinstance(x, list):
+        return [_nan_to_none(v) for v in x]
+    return None if isinstance(x, float) and x != x else x
+
+
+def pipeline_cache() -> None:
+    from experiments import pipeline
+
+    pipeline.enable_compilation_cache()
+
+
+if __name__ == "__main__":
+    sys.exit(main())

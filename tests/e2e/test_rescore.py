@@ -1,0 +1,50 @@
+"""`experiments.rescore` on the tiny reference run: the default reward recomputed from the logged
+priors equals the logged reward, the other scores follow their definitions, and a workdir
+that has not finished is refused with one line."""
+
+import json
+import shutil
+import sys
+
+import numpy as np
+
+from experiments.reward_auc import reward_ranking
+from tests.e2e.test_crash_resume import _records, _run
+
+
+def test_rescore_recomputes_the_logged_reward(tiny_reference, tmp_path):
+    work = tmp_path / "run"
+    shutil.copytree(tiny_reference, work)
+    out = tmp_path / "scores.json"
+    r = _run([sys.executable, "-m", "experiments.rescore", str(work), "--out", str(out)])
+    assert r.returncode == 0, r.stderr[-3000:]
+    (row,) = json.loads(out.read_text())
+    logged = [rec for rec in _records(work) if rec.get("reward") is not None]
+    ex = {e["id"]: e for e in row["executions"]}
+    assert sorted(ex) == sorted(rec["id"] for rec in logged) and len(ex) >= 5
+    assert row["max_recompute_error"] < 1e-3
+    for rec in logged:
+        e = ex[rec["id"]]
+        assert e["recorded"] == rec["reward"] and e["success"] == rec["success"]
+        assert abs(e["two_sided"] - rec["reward"]) < 1e-3
+        assert abs(e["human_to_robot"] - (2 * e["two_sided"] - e["one_sided"])) < 1e-6
+        box = np.asarray(rec["priors"]["object_box"], np.float64)
+        assert e["object_change"] == float(np.abs(box[-1] - box[0]).sum())
+    want = reward_ranking(logged)  # NaN AUC (a trial of one outcome) is null in the JSON
+    want["auc"] = None if np.isnan(want["auc"]) else want["auc"]
+    assert row["scores"]["recorded"] == want
+    lines = [ln for ln in r.stdout.splitlines() if ln.startswith(f"| {work} |")]
+    assert [ln.split(" | ")[2] for ln in lines] == [
+        "recorded",
+        "two_sided",
+        "one_sided",
+        "human_to_robot",
+        "two_sided_all_demos",
+        "object_change",
+    ]
+    (work / "results.json").unlink()
+    r = _run([sys.executable, "-m", "experiments.rescore", str(work)])
+    assert r.returncode == 2
+    assert r.stderr.strip().splitlines()[-1] == (
+        f"error: {work}: no results.json (rescore reads a finished experiments.run workdir)"
+    )
