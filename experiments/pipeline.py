@@ -98,6 +98,20 @@ def align_priors(cfg, priors: list) -> list:
     return [resample_rate(p, FPS, 1.0 / plan_dt(cfg)) for p in priors]
 
 
+def iaaformer_config(cfg, seed_offset: int = 0):
+    """The IAAformer's `TrainConfig` of run config `cfg`; `seed_offset` k > 0 trains the same
+    model from another seed (`experiments.rescore --seeds`: how much of the reward's ranking is
+    the training seed)."""
+    from cia_jax.align import train as align_train
+
+    seed = (seeds.stream_seed(cfg.seed, "align") + seed_offset) % (2**31 - 1)
+    acfg = align_train.get_config(quick=cfg.quick, task=cfg.task, seed=seed)
+    acfg = dataclasses.replace(acfg, epochs=max(1, cfg.align.train_steps // acfg.steps_per_epoch))
+    return dataclasses.replace(
+        acfg, model=dataclasses.replace(acfg.model, rotation=cfg.align.rotation)
+    )
+
+
 def iaaformer_stage(cfg, priors: list, workdir: Path):
     """Trains (or resumes) the IAAformer on the human videos `priors` alone (on the clock of
     `align_priors`), in `workdir/iaa`; returns `(params, IAAConfig)`. Nothing of the robot
@@ -106,12 +120,7 @@ def iaaformer_stage(cfg, priors: list, workdir: Path):
     from cia_jax.align import peers
     from cia_jax.align import train as align_train
 
-    seed = seeds.stream_seed(cfg.seed, "align")
-    acfg = align_train.get_config(quick=cfg.quick, task=cfg.task, seed=seed)
-    acfg = dataclasses.replace(acfg, epochs=max(1, cfg.align.train_steps // acfg.steps_per_epoch))
-    acfg = dataclasses.replace(
-        acfg, model=dataclasses.replace(acfg.model, rotation=cfg.align.rotation)
-    )
+    acfg = iaaformer_config(cfg)
     priors = align_priors(cfg, priors)
     _say(
         f"[learn] IAAformer: {acfg.epochs} epochs x {acfg.steps_per_epoch} steps on {len(priors)} videos"

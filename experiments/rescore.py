@@ -1,6 +1,6 @@
 """A finished run's executions scored again by other rewards, and how well each ranks them.
 
-python -m experiments.rescore WORKDIR [WORKDIR ...] [--data DIR] [--out FILE.json]
+python -m experiments.rescore WORKDIR [WORKDIR ...] [--data DIR] [--seeds K] [--out FILE.json]
 
 For each `experiments.run` workdir (its `config.json`, the trained IAAformer in `iaa/`, the
 execution log `executions.jsonl`, `results.json` of a finished run) the human demonstrations
@@ -17,14 +17,19 @@ execution is scored, against the demonstrations its trial drew (the trial's rewa
 - `two_sided_all_demos`: against every demonstration instead of the trial's draw;
 - `object_change`: no learning and no reward of the method, a diagnostic of what the
   observation holds: the L1 change of the robot's object box from its first to its last
-  frame (larger ranks higher).
+  frame (larger ranks higher);
+- with `--seeds K`: `two_sided_seed1` ... `two_sided_seedK`, the default reward of an IAAformer
+  trained again on the same videos and config from another seed (`WORKDIR/rescore/iaa_seedk`,
+  resumed if there), and `two_sided_ensemble`, the mean of the K + 1 two-sided rewards: how much
+  of the ranking is the training seed.
 
 Reported per workdir and score: the ROC AUC against the recorded success within each trial
 (the mean over the trials with both outcomes, as `experiments.reward_auc` reports a log) and
 how often the best-scored TS-CEM candidate of a trial succeeded. A Markdown table on stdout;
 `--out` also writes every execution's scores as JSON (an AUC without a trial of both outcomes
-is `null` there, `nan` in the table). Nothing is trained or executed: a
-workdir without `results.json` (a run that has not finished its learning stages) is refused.
+is `null` there, `nan` in the table). Nothing is executed, and nothing of the run is
+written (only `--seeds` trains, under `WORKDIR/rescore/`): a workdir without `results.json`
+(a run that has not finished its learning stages) is refused.
 """
 
 from __future__ import annotations
@@ -48,13 +53,16 @@ SCORES = (
 )
 
 
-def rescore(workdir: Path, data: Path | None = None) -> dict:
+def rescore(workdir: Path, data: Path | None = None, n_seeds: int = 0) -> dict:
     """`{"workdir", "task", "max_recompute_error", "scores": {name: reward_ranking},
     "executions": [{"id", "trial", "kind", "success", name: score...}]}` of one workdir."""
     from cia_jax.adapt.evaluate import unwrap_rotations
     from cia_jax.adapt.reward import alignment_fitness, embed_batch
+    from cia_jax.align import peers
+    from cia_jax.align import train as align_train
     from cia_jax.priors.format import pad_batch, priors_from_arrays
     from experiments import configs, pipeline, video
+    from experiments.workdir import check_stage_config
 
     workdir = Path(workdir)
     for name in ("config.json", "results.json", "executions.jsonl", "iaa/ckpt"):
@@ -67,8 +75,17 @@ def rescore(workdir: Path, data: Path | None = None) -> dict:
     )
     priors, _ = pipeline.load_or_generate_priors(cfg, data)
     params, mcfg = pipeline.iaaformer_stage(cfg, priors, workdir)  # finished: restored only
-    humans = pad_batch(pipeline.align_priors(cfg, priors))
-    z_h, m_h = embed_batch(params, humans, mcfg), humans.mask
+    aligned = pipeline.align_priors(cfg, priors)
+    humans = pad_batch(aligned)
+    models = [(params, embed_batch(params, humans, mcfg))]
+    for k in range(1, n_seeds + 1):
+        acfg = pipeline.iaaformer_config(cfg, seed_offset=k)
+        where = workdir / "rescore" / f"iaa_seed{k}"
+        check_stage_config(where / "config.json", acfg.to_dict(), f"IAAformer seed+{k}")
+        p_k = align_train.train(acfg, where, aligned).params
+        assert peers.get_method(acfg.method).model_config(acfg.model) == mcfg
+        models.append((p_k, embed_batch(p_k, humans, mcfg)))
+    z_h, m_h = models[0][1], humans.mask
     n_all = int(z_h.shape[0])
     lines = (workdir / "executions.jsonl").read_text().splitlines()
     recs = [r for r in (json.loads(x) for x in lines if x.strip()) if r.get("reward") is not None]
@@ -84,10 +101,11 @@ def rescore(workdir: Path, data: Path | None = None) -> dict:
         ]
         batch = unwrap_rotations(pad_batch(robot))
         key = video.reward_key(cfg.seed, trial)
-        fit = lambda n, two, b=batch, k=key: np.asarray(
-            alignment_fitness(params, b, z_h, m_h, k, mcfg, n, two)
+        fit = lambda n, two, b=batch, k=key, p=params, z=z_h: np.asarray(
+            alignment_fitness(p, b, z, m_h, k, mcfg, n, two)
         )
         two = fit(cfg.adapt.reward_demos, True)
+        other = [fit(cfg.adapt.reward_demos, True, p=p, z=z) for p, z in models[1:]]
         one = fit(cfg.adapt.reward_demos, False)
         every = fit(n_all, True)
         for n, r in enumerate(rs):
@@ -104,9 +122,19 @@ def rescore(workdir: Path, data: Path | None = None) -> dict:
                 "two_sided_all_demos": float(every[n]),
                 "object_change": float(np.abs(box[-1] - box[0]).sum()),
             }
+            if other:
+                row.update({f"two_sided_seed{k + 1}": float(o[n]) for k, o in enumerate(other)})
+                row["two_sided_ensemble"] = float(
+                    np.mean([row["two_sided"]] + [float(o[n]) for o in other])
+                )
             err = max(err, abs(row["two_sided"] - row["recorded"]))
             out.append(row)
-    scores = {s: reward_ranking([{**r, "reward": r[s]} for r in out]) for s in SCORES}
+    names = SCORES + (
+        tuple(f"two_sided_seed{k}" for k in range(1, n_seeds + 1)) + ("two_sided_ensemble",)
+        if n_seeds
+        else ()
+    )
+    scores = {s: reward_ranking([{**r, "reward": r[s]} for r in out]) for s in names}
     return {
         "workdir": str(workdir),
         "task": cfg.task,
@@ -123,8 +151,7 @@ def markdown(rows: list[dict]) -> str:
         "|---|---|---|---|---|",
     ]
     for row in rows:
-        for s in SCORES:
-            m = row["scores"][s]
+        for s, m in row["scores"].items():
             lines.append(
                 f"| {row['workdir']} | {row['task']} | {s} | {m['auc']:.2f} ({m['auc_trials']}) "
                 f"| {m['top_candidate_success']}/{m['trials_with_candidates']} |"
@@ -138,15 +165,24 @@ def main(argv: list[str] | None = None) -> int:
     )
     ap.add_argument("workdirs", nargs="+", type=Path)
     ap.add_argument("--data", type=Path, default=None, help="the priors folder the runs used")
+    ap.add_argument(
+        "--seeds",
+        type=int,
+        default=0,
+        help="also train K IAAformers from other seeds (under WORKDIR/rescore/) and score by each "
+        "and by their ensemble",
+    )
     ap.add_argument("--out", type=Path, default=None, help="JSON with every execution's scores")
     args = ap.parse_args(argv)
+    if args.seeds < 0:
+        ap.error(f"--seeds must be >= 0, got {args.seeds}")
     from experiments.workdir import WorkdirError
 
     pipeline_cache()
     rows = []
     for w in args.workdirs:
         try:
-            rows.append(rescore(w, args.data))
+            rows.append(rescore(w, args.data, args.seeds))
         except (FileNotFoundError, ValueError, WorkdirError) as e:  # one line each
             sys.stderr.write(f"error: {e}\n")
             return 2

@@ -1,7 +1,9 @@
 """`experiments.rescore` on the tiny reference run: the default reward recomputed from the logged
-priors equals the logged reward, the other scores follow their definitions, and a workdir
+priors equals the logged reward, the other scores follow their definitions, `--seeds` scores by
+an IAAformer of another seed and the ensemble without touching the run's files, and a workdir
 that has not finished is refused with one line."""
 
+import hashlib
 import json
 import shutil
 import sys
@@ -12,12 +14,33 @@ from experiments.reward_auc import reward_ranking
 from tests.e2e.test_crash_resume import _records, _run
 
 
+def _digests(work):
+    return {
+        str(p.relative_to(work)): hashlib.sha256(p.read_bytes()).hexdigest()
+        for p in sorted(work.rglob("*"))
+        if p.is_file() and "rescore" not in p.relative_to(work).parts
+    }
+
+
 def test_rescore_recomputes_the_logged_reward(tiny_reference, tmp_path):
     work = tmp_path / "run"
     shutil.copytree(tiny_reference, work)
+    before = _digests(work)
     out = tmp_path / "scores.json"
-    r = _run([sys.executable, "-m", "experiments.rescore", str(work), "--out", str(out)])
+    cmd = [
+        sys.executable,
+        "-m",
+        "experiments.rescore",
+        str(work),
+        "--seeds",
+        "1",
+        "--out",
+        str(out),
+    ]
+    r = _run(cmd)
     assert r.returncode == 0, r.stderr[-3000:]
+    assert _digests(work) == before  # the run's own files, byte for byte
+    assert (work / "rescore" / "iaa_seed1" / "ckpt").is_dir()
     (row,) = json.loads(out.read_text())
     logged = [rec for rec in _records(work) if rec.get("reward") is not None]
     ex = {e["id"]: e for e in row["executions"]}
@@ -30,6 +53,8 @@ def test_rescore_recomputes_the_logged_reward(tiny_reference, tmp_path):
         assert abs(e["human_to_robot"] - (2 * e["two_sided"] - e["one_sided"])) < 1e-6
         box = np.asarray(rec["priors"]["object_box"], np.float64)
         assert e["object_change"] == float(np.abs(box[-1] - box[0]).sum())
+        assert e["two_sided_ensemble"] == float(np.mean([e["two_sided"], e["two_sided_seed1"]]))
+    assert any(abs(e["two_sided_seed1"] - e["two_sided"]) > 1e-4 for e in ex.values())
     want = reward_ranking(logged)  # NaN AUC (a trial of one outcome) is null in the JSON
     want["auc"] = None if np.isnan(want["auc"]) else want["auc"]
     assert row["scores"]["recorded"] == want
@@ -41,6 +66,8 @@ def test_rescore_recomputes_the_logged_reward(tiny_reference, tmp_path):
         "human_to_robot",
         "two_sided_all_demos",
         "object_change",
+        "two_sided_seed1",
+        "two_sided_ensemble",
     ]
     (work / "results.json").unlink()
     r = _run([sys.executable, "-m", "experiments.rescore", str(work)])
