@@ -74,18 +74,17 @@ def rescore(workdir: Path, data: Path | None = None, n_seeds: int = 0) -> dict:
         json.loads((workdir / "config.json").read_text()), str(workdir / "config.json")
     )
     priors, _ = pipeline.load_or_generate_priors(cfg, data)
-    params, mcfg = pipeline.iaaformer_stage(cfg, priors, workdir)  # finished: restored only
     aligned = pipeline.align_priors(cfg, priors)
     humans = pad_batch(aligned)
-    models = [(params, embed_batch(params, humans, mcfg))]
-    for k in range(1, n_seeds + 1):
+    models = []  # (params, human embeddings): the run's own IAAformer, then seeds +1 .. +K
+    for k in range(n_seeds + 1):
         acfg = pipeline.iaaformer_config(cfg, seed_offset=k)
-        where = workdir / "rescore" / f"iaa_seed{k}"
+        where = workdir / "iaa" if k == 0 else workdir / "rescore" / f"iaa_seed{k}"
         check_stage_config(where / "config.json", acfg.to_dict(), f"IAAformer seed+{k}")
-        p_k = align_train.train(acfg, where, aligned).params
-        assert peers.get_method(acfg.method).model_config(acfg.model) == mcfg
+        mcfg = peers.get_method(acfg.method).model_config(acfg.model)  # the same for every k
+        p_k = align_train.train(acfg, where, aligned).params  # the run's own: restored only
         models.append((p_k, embed_batch(p_k, humans, mcfg)))
-    z_h, m_h = models[0][1], humans.mask
+    (params, z_h), m_h = models[0], humans.mask
     n_all = int(z_h.shape[0])
     lines = (workdir / "executions.jsonl").read_text().splitlines()
     recs = [r for r in (json.loads(x) for x in lines if x.strip()) if r.get("reward") is not None]
@@ -101,11 +100,12 @@ def rescore(workdir: Path, data: Path | None = None, n_seeds: int = 0) -> dict:
         ]
         batch = unwrap_rotations(pad_batch(robot))
         key = video.reward_key(cfg.seed, trial)
-        fit = lambda n, two, b=batch, k=key, p=params, z=z_h: np.asarray(
-            alignment_fitness(p, b, z, m_h, k, mcfg, n, two)
-        )
+
+        def fit(n_demos, two_sided, p=params, z=z_h, b=batch, k=key):
+            return np.asarray(alignment_fitness(p, b, z, m_h, k, mcfg, n_demos, two_sided))
+
         two = fit(cfg.adapt.reward_demos, True)
-        other = [fit(cfg.adapt.reward_demos, True, p=p, z=z) for p, z in models[1:]]
+        other = [fit(cfg.adapt.reward_demos, True, p, z) for p, z in models[1:]]
         one = fit(cfg.adapt.reward_demos, False)
         every = fit(n_all, True)
         for n, r in enumerate(rs):
@@ -129,11 +129,9 @@ def rescore(workdir: Path, data: Path | None = None, n_seeds: int = 0) -> dict:
                 )
             err = max(err, abs(row["two_sided"] - row["recorded"]))
             out.append(row)
-    names = SCORES + (
-        tuple(f"two_sided_seed{k}" for k in range(1, n_seeds + 1)) + ("two_sided_ensemble",)
-        if n_seeds
-        else ()
-    )
+    names = SCORES
+    if n_seeds:
+        names += (*(f"two_sided_seed{k}" for k in range(1, n_seeds + 1)), "two_sided_ensemble")
     scores = {s: reward_ranking([{**r, "reward": r[s]} for r in out]) for s in names}
     return {
         "workdir": str(workdir),
