@@ -42,12 +42,18 @@ from sklearn.metrics import roc_auc_score
 
 def reward_ranking(records: list[dict]) -> dict:
     """`{"auc", "auc_trials", "top_candidate_success", "trials_with_candidates",
-    "candidate_success", "executions"}` of a list of execution records."""
+    "trials_with_success", "candidate_success", "executions"}` of a list of execution records.
+
+    `trials_with_success` counts the trials in which any scored execution succeeded: what a
+    perfect reward could have made the final policy on these executions (the policy of an
+    iteration is the best-rewarded execution so far), the ceiling the reward's ranking works
+    under."""
     scored = [r for r in records if r.get("reward") is not None]
-    aucs, top, with_cand = [], 0, 0
+    aucs, top, with_cand, with_success = [], 0, 0, 0
     for t in sorted({r["trial"] for r in scored}):
         rs = [r for r in scored if r["trial"] == t]
         y = [bool(r["success"]) for r in rs]
+        with_success += any(y)
         if 0 < sum(y) < len(y):
             aucs.append(roc_auc_score(y, [r["reward"] for r in rs]))
         cand = [r for r in rs if r["kind"] == "candidate"]
@@ -60,6 +66,7 @@ def reward_ranking(records: list[dict]) -> dict:
         "auc_trials": len(aucs),
         "top_candidate_success": top,
         "trials_with_candidates": with_cand,
+        "trials_with_success": with_success,
         "candidate_success": float(np.mean(cand)) if cand else float("nan"),
         "executions": len(records),
     }
@@ -294,9 +301,10 @@ def main(argv: list[str] | None = None) -> int:
         )
         return 2
     print(
-        "| log | within-trial AUC (trials) | best-rewarded candidate succeeds | candidate success | executions |"
+        "| log | within-trial AUC (trials) | best-rewarded candidate succeeds "
+        "| trials with a successful execution | candidate success | executions |"
     )
-    print("|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|")
     for p in paths:
         if not p.exists():
             sys.stderr.write(f"error: {p}: no such execution log\n")
@@ -304,7 +312,9 @@ def main(argv: list[str] | None = None) -> int:
         recs = [json.loads(line) for line in p.read_text().splitlines() if line.strip()]
         m = reward_ranking(recs)
         print(
-            f"| {p} | {m['auc']:.2f} ({m['auc_trials']}) | {m['top_candidate_success']}/{m['trials_with_candidates']} "
+            f"| {p} | {m['auc']:.2f} ({m['auc_trials']}) "
+            f"| {m['top_candidate_success']}/{m['trials_with_candidates']} "
+            f"| {m['trials_with_success']}/{len({r['trial'] for r in recs})} "
             f"| {m['candidate_success']:.2f} | {m['executions']} |"
         )
     return 0

@@ -19,11 +19,13 @@ def test_reward_ranking_counts_by_hand(tmp_path, capsys):
         _rec(1, "candidate", 0.4, True),
         _rec(1, "candidate", 0.2, False),
         _rec(2, "candidate", 0.3, True),  # one outcome only: no AUC, still a top candidate
+        _rec(3, "candidate", 0.1, False),  # nothing succeeds: no reward could have helped
     ]
     m = reward_ranking(recs)
     assert m["auc"] == (1.0 + 0.5) / 2 and m["auc_trials"] == 2
-    assert (m["top_candidate_success"], m["trials_with_candidates"]) == (2, 3)
-    assert m["candidate_success"] == 3 / 6 and m["executions"] == 8
+    assert (m["top_candidate_success"], m["trials_with_candidates"]) == (2, 4)
+    assert m["trials_with_success"] == 3
+    assert m["candidate_success"] == 3 / 7 and m["executions"] == 9
     assert main([str(tmp_path / "missing.jsonl")]) == 2
     assert "missing.jsonl" in capsys.readouterr().err
 
