@@ -76,12 +76,13 @@ def rescore(workdir: Path, data: Path | None = None, n_seeds: int = 0) -> dict:
     priors, _ = pipeline.load_or_generate_priors(cfg, data)
     aligned = pipeline.align_priors(cfg, priors)
     humans = pad_batch(aligned)
+    acfg = pipeline.iaaformer_config(cfg)  # a seed offset changes the seed, not the model
+    mcfg = peers.get_method(acfg.method).model_config(acfg.model)
     models = []  # (params, human embeddings): the run's own IAAformer, then seeds +1 .. +K
     for k in range(n_seeds + 1):
         acfg = pipeline.iaaformer_config(cfg, seed_offset=k)
         where = workdir / "iaa" if k == 0 else workdir / "rescore" / f"iaa_seed{k}"
         check_stage_config(where / "config.json", acfg.to_dict(), f"IAAformer seed+{k}")
-        mcfg = peers.get_method(acfg.method).model_config(acfg.model)  # the same for every k
         p_k = align_train.train(acfg, where, aligned).params  # the run's own: restored only
         models.append((p_k, embed_batch(p_k, humans, mcfg)))
     (params, z_h), m_h = models[0], humans.mask
