@@ -6,21 +6,34 @@ ask for more than the vendor joint speeds, and the streaming checks (`hardware.s
 rightly refuse such a path before anything moves. The paper's robot (Sec. 4.1) executes what
 its controller can track; we make that explicit and checkable:
 
-    q_0 = IK(traj[0]) on the branch that follows traj best  (`control.start_joints`)
-    q_t = ik_step(q_{t-1}, traj[t], speed_scale * dt)   (joint position and speed limits)
+    goal = within_reach(traj)                           (the elbow kept bent, below)
+    q_0 = IK(goal[0]) on the branch that follows goal best  (`control.start_joints`)
+    q_t = ik_step(q_{t-1}, goal[t], speed_scale * dt)   (joint position and speed limits)
     plan[t] = (tcp_pose(q_t), traj[t, 6])
 
 i.e. the joint path the simulated controller itself commands, at `speed_scale` (< 1) of the
-vendor speed limits, mapped back to tcp poses. A plan is therefore reachable frame to frame
-and within the speed limits by construction (up to the interpolation between frames the
-streaming adapters do, which the margin `1 - speed_scale` covers for all but extreme jumps;
-the safety checks still run on every plan), it is what the MJX rollout
-ranks and what the adapter receives, and where the generated path was already feasible the
-plan equals it to the IK tolerance. This is a departure from the paper, which sends `G(v)`
-itself (the paper's host loop, docs/design.md): recorded in the execution log as `trajectory` (the plan) next
-to `generated` (`G(v)`).
+vendor speed limits, mapped back to tcp poses. `within_reach` first moves every row whose wrist
+centre lies farther from the shoulder than the arm reaches with the elbow bent by
+`ELBOW_MARGIN` onto that sphere (along the line to the shoulder, the orientation kept): where a
+generated path asks for more than the arm's reach (the door's outer side on close_fridge, the
+far drawer handles), the controller alone would stretch the elbow straight, where the tcp
+Jacobian loses a rank, cross to the other elbow branch and chatter between rows; the streamed
+Cartesian path through that region has no well-defined joint path and the safety checks'
+IK jumped on it (joint 3 at up to 523 deg/s against its 225: the default runs of 2026-12-22
+refused `G(v_init)` in 7 / 22 / 16 / 1 / 18 / 0 of 30 trials on grasp / open_drawer /
+close_drawer / open_fridge / close_fridge / wipe, 52 of those 64 plans with the elbow within
+5 deg of straight).
 
-The plan's start joints are chosen here once (`control.start_joints` on the generated path)
+A plan is therefore reachable frame to frame and within the speed limits by construction (up
+to the interpolation between frames the streaming adapters do, which the margin
+`1 - speed_scale` covers for all but extreme jumps; the safety checks still run on every
+plan), it is what the MJX rollout ranks and what the adapter receives, and where the generated
+path was already feasible and within reach the plan equals it to the IK tolerance. This is a
+departure from the paper, which sends `G(v)` itself (the paper's host loop, docs/design.md):
+recorded in the execution log as `trajectory` (the plan) next to `generated` (`G(v)`).
+
+The plan's start joints are chosen here once (`control.start_joints` on `within_reach` of the
+generated path)
 and carried with the plan (`feasible_plan_and_start`): the rollouts and the adapters start
 from them instead of searching the branch again on the plan, where several branches can
 track equally well and a re-search could pick another one than the plan was built on.
@@ -34,23 +47,52 @@ import functools
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
+from cia_jax.kinematics import rm65
+from cia_jax.kinematics.rotations import axis_angle_to_matrix
 from cia_jax.sim import control, rollout
 
 # Fraction of the vendor joint speed limits a plan may use. The streaming adapters interpolate
 # the plan linearly in Cartesian space at 20 ms, and the joint path under a straight tcp segment
 # is not the straight joint segment the plan was built from: on fast 80 ms rows the joint speeds
-# of the streamed path measured up to 1.44x the plan's (tests/adapt/test_feasible.py's jumps);
-# 0.75 keeps 10-15 cm-per-row jumps inside the limits.
-SPEED_SCALE = 0.75
+# of the streamed path measured up to 1.44x the plan's (tests/adapt/test_feasible.py's jumps).
+# 0.75 kept 10-15 cm-per-row jumps inside the limits, but of the G(v_init) plans of the default
+# runs (with `within_reach`) the streaming checks still refused 10 of 30 on open_drawer (joint 3
+# at 1.03-1.27x its limit); 0.65 leaves 2 (grasp 5 -> 1, close_drawer 4 -> 3, close_fridge
+# 2 -> 1), for 1-2 mm more mean distance between plan and G(v).
+SPEED_SCALE = 0.65
+# Least elbow bend (radians from straight, |q3|) a plan's rows ask for (`within_reach`): the
+# tcp Jacobian's least singular value grows with it (0.024 at 15 deg, 0.032 at 20 deg, 0.047 at
+# 30 deg, against the DLS damping 0.03), and it costs 7 mm of the wrist's 466 mm reach. On the
+# default runs' G(v_init), the plans the streaming safety checks accept, with 10 / 20 / 30 deg:
+# close_fridge 12 (none) -> 21 / 28 / 30 of 30, open_drawer 8 -> 14 / 20 / 22 (speed scale 0.75).
+ELBOW_MARGIN = float(np.deg2rad(20.0))
+
+
+def within_reach(traj: jax.Array, elbow_margin: float = ELBOW_MARGIN) -> jax.Array:
+    """`traj [steps, >=6]` with each row's tcp position moved, where its wrist centre
+    (`rm65.wrist_centre_in_origin`) is farther from the shoulder than `rm65.wrist_reach(
+    elbow_margin)`, along the shoulder-wrist line onto that sphere; the orientation and every
+    other column are kept, and reachable rows are returned unchanged."""
+    traj = jnp.asarray(traj, jnp.float32)
+    reach = rm65.wrist_reach(elbow_margin)
+    shoulder = jnp.asarray(rm65.SHOULDER_IN_ORIGIN, jnp.float32)
+
+    def row(x):
+        rot = axis_angle_to_matrix(x[3:6])
+        rel = rm65.wrist_centre_in_origin(x[:3], rot) - shoulder
+        dist = jnp.linalg.norm(rel)
+        pull = rel * (jnp.minimum(1.0, reach / jnp.maximum(dist, 1e-9)) - 1.0)
+        return x.at[:3].add(pull)
+
+    return jax.vmap(row)(traj)
 
 
 def plan_start(traj: jax.Array, dt: float, speed_scale: float = SPEED_SCALE) -> jax.Array:
     """`[6]` joints (radians) the plan of `traj [steps, >=6]` starts from: the start branch
-    (`control.start_joints`) at the plan's period `speed_scale * dt`."""
-    return control.start_joints(
-        jnp.asarray(traj, jnp.float32), rollout.ik_seeds(), speed_scale * dt
-    )
+    (`control.start_joints`) of `within_reach(traj)` at the plan's period `speed_scale * dt`."""
+    return control.start_joints(within_reach(traj), rollout.ik_seeds(), speed_scale * dt)
 
 
 def plan_joints(traj: jax.Array, dt: float, speed_scale: float = SPEED_SCALE) -> jax.Array:
@@ -61,8 +103,8 @@ def plan_joints(traj: jax.Array, dt: float, speed_scale: float = SPEED_SCALE) ->
       dt: control period, seconds (one trajectory row).
       speed_scale: fraction of `rm65.JOINT_SPEED_MAX` allowed.
     """
-    traj = jnp.asarray(traj, jnp.float32)
-    return control.track(plan_start(traj, dt, speed_scale), traj, speed_scale * dt)
+    goal = within_reach(traj)
+    return control.track(plan_start(traj, dt, speed_scale), goal, speed_scale * dt)
 
 
 def feasible_plan_and_start(
@@ -99,6 +141,8 @@ def feasible_plans(trajs: jax.Array, dt: float, speed_scale: float = SPEED_SCALE
 
 __all__ = [
     "SPEED_SCALE",
+    "ELBOW_MARGIN",
+    "within_reach",
     "plan_start",
     "plan_joints",
     "feasible_plan",

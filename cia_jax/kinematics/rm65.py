@@ -91,3 +91,26 @@ def tcp_pose_and_jacobian(q: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array
     lin = jnp.cross(axes, tcp_b[None, :] - lp)
     jac = jnp.concatenate([(lin @ rb.T).T, (axes @ rb.T).T], axis=0)
     return pb + rb @ tcp_b, rb @ lr[-1], jac
+
+
+# --- Reach (the straight elbow) -------------------------------------------------------------
+# The wrist is spherical (joints 4-6 meet at frame 4's origin), so the tcp pose fixes the
+# wrist centre, `WRIST_TO_TCP` behind the tcp along the tool axis, and the elbow's bend fixes
+# the wrist centre's distance from the shoulder (joint 2's axis on joint 1's, `DH_D[0]` above
+# the base): `sqrt(a^2 + d^2 + 2 a d cos q3)` for the upper arm `a = DH_A[2]` and the forearm
+# `d = DH_D[3]`. At q3 = 0 the elbow is straight, that distance is greatest and the tcp
+# Jacobian loses a rank.
+SHOULDER_IN_ORIGIN = BASE_POS_IN_ORIGIN + BASE_ROT_IN_ORIGIN @ np.array([0.0, 0.0, DH_D[0]])
+WRIST_TO_TCP = float(DH_D[5] + TCP_IN_FLANGE[2])  # metres along the tool axis (z)
+
+
+def wrist_reach(bend: float) -> float:
+    """Shoulder-to-wrist-centre distance (metres) with the elbow bent by `bend` radians from
+    straight (|q3| = bend); greatest, 0.466 m, at 0."""
+    a, d = float(DH_A[2]), float(DH_D[3])
+    return float(np.sqrt(a * a + d * d + 2.0 * a * d * np.cos(bend)))
+
+
+def wrist_centre_in_origin(pos: jax.Array, rot: jax.Array) -> jax.Array:
+    """Wrist centre `[3]` (anchor frame, metres) of the tcp pose `(pos [3], rot [3, 3])`."""
+    return pos - rot[:, 2] * WRIST_TO_TCP

@@ -1,4 +1,5 @@
-"""Feasible plans: within the joint speed limits by construction, equal to a feasible input.
+"""Feasible plans: within the joint speed limits by construction, equal to a feasible input,
+within the reach of a bent elbow.
 
 The reference is independent of the plan's own code: joint speeds are checked by finite
 differences against `rm65.JOINT_SPEED_MAX`, reachability by the shared safety checks (their
@@ -10,11 +11,12 @@ import dataclasses
 import jax
 import jax.numpy as jnp
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from cia_jax.adapt import feasible
 from cia_jax.hardware.sim_robot import SimRobot
 from cia_jax.kinematics import rm65
-from cia_jax.sim import model, reference, scenes
+from cia_jax.sim import control, model, reference, rollout, scenes
 
 STEPS = 64  # the recorded grasp plans of test_start_joints / test_realman have 64 rows too
 SUBSTEPS = 20
@@ -60,3 +62,57 @@ def test_plans_compile_once():
     feasible.feasible_plans(traj + 0.001, DT)
     assert feasible.feasible_plans._cache_size() == before
     assert dataclasses.is_dataclass(SimRobot)
+
+
+def _overreaching(task="open_drawer", seed=3):
+    """The reference's first pose held, its tcp pushed 30 cm out from the shoulder over rows
+    8-32 (past the arm's reach) and brought back by row 60."""
+    traj = _reference(task, seed)
+    out = np.repeat(traj[:1], STEPS, axis=0)
+    out_dir = out[0, :3] - rm65.SHOULDER_IN_ORIGIN
+    out_dir /= np.linalg.norm(out_dir)
+    rows = np.arange(STEPS)
+    s = np.clip((rows - 8) / 24, 0, 1) - np.clip((rows - 40) / 20, 0, 1)
+    out[:, :3] += 0.3 * s[:, None] * out_dir
+    return out
+
+
+def test_within_reach_moves_only_rows_out_of_reach_onto_the_reach_sphere():
+    traj = _overreaching()
+    got = np.asarray(feasible.within_reach(jnp.asarray(traj)))
+    rot = Rotation.from_rotvec(traj[:, 3:6]).as_matrix()  # scipy: an independent rotation
+    wrist = traj[:, :3] - rot[:, :, 2] * rm65.WRIST_TO_TCP
+    dist = np.linalg.norm(wrist - rm65.SHOULDER_IN_ORIGIN, axis=1)
+    reach = rm65.wrist_reach(feasible.ELBOW_MARGIN)
+    inside, outside = dist <= reach, dist > reach + 1e-4
+    assert inside.sum() >= 16 and outside.sum() >= 16
+    np.testing.assert_allclose(got[inside], traj[inside], atol=1e-6)
+    np.testing.assert_array_equal(got[:, 3:], traj[:, 3:].astype(np.float32))  # rotation, grip
+    got_wrist = got[:, :3] - rot[:, :, 2] * rm65.WRIST_TO_TCP
+    rel, rel0 = got_wrist - rm65.SHOULDER_IN_ORIGIN, wrist - rm65.SHOULDER_IN_ORIGIN
+    np.testing.assert_allclose(np.linalg.norm(rel[outside], axis=1), reach, atol=1e-5)
+    cos = np.sum(rel * rel0, axis=1) / np.linalg.norm(rel, axis=1) / dist
+    np.testing.assert_allclose(cos[outside], 1.0, atol=1e-6)  # pulled toward the shoulder
+
+
+def test_plan_of_an_overreaching_trajectory_keeps_the_elbow_bent_and_streams():
+    """Tracked as it is, the overreaching path stretches the elbow straight (q3 = 0, where the
+    tcp Jacobian loses a rank) and the streamed path is refused (joint 3 over its speed); the
+    plan keeps the elbow bent by `ELBOW_MARGIN` and passes the streaming checks."""
+    traj = jnp.asarray(_overreaching())
+    robot = SimRobot("open_drawer", substeps=SUBSTEPS, perturb=False)
+    raw_q = np.asarray(
+        control.track(
+            control.start_joints(traj, rollout.ik_seeds(), feasible.SPEED_SCALE * DT),
+            traj,
+            feasible.SPEED_SCALE * DT,
+        )
+    )
+    assert np.abs(raw_q[:, 2]).min() < np.deg2rad(1.0)
+    raw = np.concatenate([np.asarray(jax.vmap(control.tcp_pose7)(raw_q)), traj[:, 6:7]], axis=1)
+    assert not robot.validate(raw, start_q=raw_q[0]).ok
+    plan, start = (np.asarray(x[0]) for x in feasible.feasible_plans_and_starts(traj[None], DT))
+    qs = np.asarray(feasible.plan_joints(traj, DT))
+    assert np.abs(qs[:, 2]).min() >= feasible.ELBOW_MARGIN - np.deg2rad(0.1)
+    rep = robot.validate(plan, start_q=start)
+    assert rep.ok, rep.reasons

@@ -93,3 +93,31 @@ def test_jacobian_matches_finite_differences(configs):
             r_plus, r_minus = (np.asarray(fk(q + s * e)[1], np.float64) for s in (1, -1))
             w = Rotation.from_matrix(r_plus @ r_minus.T).as_rotvec() / (2 * h)
             np.testing.assert_allclose(np.asarray(jac[3:, j]), w, atol=1e-4)
+
+
+def test_reach_geometry_matches_mujoco_c(configs, grasp_model):
+    """The shoulder is joint 2's anchor, the wrist centre (from the tcp pose alone) joint 5's,
+    and their distance `wrist_reach(|q3|)`, on the generated model; at q3 = 0 (the straight
+    elbow, the greatest reach) MuJoCo C's tcp Jacobian loses a rank."""
+    m = grasp_model
+    d = mujoco.MjData(m)
+    for q in configs[:50]:
+        d.qpos[:6] = q
+        mujoco.mj_kinematics(m, d)
+        shoulder = d.xanchor[m.joint("joint2").id]
+        wrist = d.xanchor[m.joint("joint5").id]
+        np.testing.assert_allclose(shoulder, rm65.SHOULDER_IN_ORIGIN, atol=1e-6)
+        p, r = rm65.tcp_pose_in_origin(jnp.asarray(q, jnp.float32))
+        np.testing.assert_allclose(np.asarray(rm65.wrist_centre_in_origin(p, r)), wrist, atol=2e-6)
+        assert abs(np.linalg.norm(wrist - shoulder) - rm65.wrist_reach(abs(q[2]))) < 2e-6
+    site, dofs = m.site("tcp").id, [m.jnt_dofadr[m.joint(f"joint{i + 1}").id] for i in range(6)]
+    jacp, jacr = np.zeros((3, m.nv)), np.zeros((3, m.nv))
+    least = []
+    for q3 in (0.0, np.deg2rad(20.0)):
+        d.qpos[:6] = np.array([0.3, 0.4, q3, -1.0, 0.8, 0.5])
+        mujoco.mj_kinematics(m, d)
+        mujoco.mj_comPos(m, d)
+        mujoco.mj_jacSite(m, d, jacp, jacr, site)
+        least.append(np.linalg.svd(np.concatenate([jacp[:, dofs], jacr[:, dofs]]))[1][-1])
+    assert least[0] < 1e-6 < 0.02 < least[1]
+    assert rm65.wrist_reach(0.0) == pytest.approx(float(rm65.DH_A[2] + rm65.DH_D[3]))
