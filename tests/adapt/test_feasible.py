@@ -98,21 +98,22 @@ def test_within_reach_moves_only_rows_out_of_reach_onto_the_reach_sphere():
 def test_plan_of_an_overreaching_trajectory_keeps_the_elbow_bent_and_streams():
     """Tracked as it is, the overreaching path stretches the elbow straight (q3 = 0, where the
     tcp Jacobian loses a rank) and the streamed path is refused (joint 3 over its speed); the
-    plan keeps the elbow bent by `ELBOW_MARGIN` and passes the streaming checks."""
+    plan keeps the elbow bent by `ELBOW_MARGIN` and passes the streaming checks, whose own IK
+    finds the elbow bent all along the 20 ms stream."""
     traj = jnp.asarray(_overreaching())
     robot = SimRobot("open_drawer", substeps=SUBSTEPS, perturb=False)
-    raw_q = np.asarray(
-        control.track(
-            control.start_joints(traj, rollout.ik_seeds(), feasible.SPEED_SCALE * DT),
-            traj,
-            feasible.SPEED_SCALE * DT,
-        )
-    )
+
+    @jax.jit
+    def tracked_as_it_is(t):
+        period = feasible.SPEED_SCALE * DT
+        q = control.track(control.start_joints(t, rollout.ik_seeds(), period), t, period)
+        return q, jax.vmap(control.tcp_pose7)(q)
+
+    raw_q, raw_pose = (np.asarray(x) for x in tracked_as_it_is(traj))
     assert np.abs(raw_q[:, 2]).min() < np.deg2rad(1.0)
-    raw = np.concatenate([np.asarray(jax.vmap(control.tcp_pose7)(raw_q)), traj[:, 6:7]], axis=1)
+    raw = np.concatenate([raw_pose, traj[:, 6:7]], axis=1)
     assert not robot.validate(raw, start_q=raw_q[0]).ok
     plan, start = (np.asarray(x[0]) for x in feasible.feasible_plans_and_starts(traj[None], DT))
-    qs = np.asarray(feasible.plan_joints(traj, DT))
-    assert np.abs(qs[:, 2]).min() >= feasible.ELBOW_MARGIN - np.deg2rad(0.1)
     rep = robot.validate(plan, start_q=start)
     assert rep.ok, rep.reasons
+    assert np.abs(rep.joints[:, 2]).min() >= feasible.ELBOW_MARGIN - np.deg2rad(0.5)
