@@ -33,10 +33,10 @@ departure from the paper, which sends `G(v)` itself (the paper's host loop, docs
 recorded in the execution log as `trajectory` (the plan) next to `generated` (`G(v)`).
 
 The plan's start joints are chosen here once (`control.start_joints` on `within_reach` of the
-generated path)
-and carried with the plan (`feasible_plan_and_start`): the rollouts and the adapters start
-from them instead of searching the branch again on the plan, where several branches can
-track equally well and a re-search could pick another one than the plan was built on.
+generated path) and carried with the plan (`feasible_plan_and_start`): the rollouts and the
+adapters start from them instead of searching the branch again on the plan, where several
+branches can track equally well and a re-search could pick another one than the plan was
+built on.
 
 Pure and jittable: `feasible_plan(traj, dt)`; `feasible_plans` is its `vmap`.
 """
