@@ -92,7 +92,12 @@ def within_reach(traj: jax.Array, elbow_margin: float = ELBOW_MARGIN) -> jax.Arr
 def plan_start(traj: jax.Array, dt: float, speed_scale: float = SPEED_SCALE) -> jax.Array:
     """`[6]` joints (radians) the plan of `traj [steps, >=6]` starts from: the start branch
     (`control.start_joints`) of `within_reach(traj)` at the plan's period `speed_scale * dt`."""
-    return control.start_joints(within_reach(traj), rollout.ik_seeds(), speed_scale * dt)
+    return _start(within_reach(traj), dt, speed_scale)
+
+
+def _start(goal: jax.Array, dt: float, speed_scale: float) -> jax.Array:
+    """`plan_start` of a trajectory already `within_reach`."""
+    return control.start_joints(goal, rollout.ik_seeds(), speed_scale * dt)
 
 
 def plan_joints(traj: jax.Array, dt: float, speed_scale: float = SPEED_SCALE) -> jax.Array:
@@ -104,7 +109,7 @@ def plan_joints(traj: jax.Array, dt: float, speed_scale: float = SPEED_SCALE) ->
       speed_scale: fraction of `rm65.JOINT_SPEED_MAX` allowed.
     """
     goal = within_reach(traj)
-    return control.track(plan_start(traj, dt, speed_scale), goal, speed_scale * dt)
+    return control.track(_start(goal, dt, speed_scale), goal, speed_scale * dt)
 
 
 def feasible_plan_and_start(

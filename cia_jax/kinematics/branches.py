@@ -36,11 +36,7 @@ from cia_jax.kinematics import rm65
 from cia_jax.kinematics.rotations import rot_x
 
 N_BRANCHES = 8
-_D1, _A2, _D4, _D6 = (float(x) for x in (rm65.DH_D[0], rm65.DH_A[2], rm65.DH_D[3], rm65.DH_D[5]))
-# The flange-to-tcp offset lies along the flange z axis, so the wrist centre is a fixed
-# distance behind the tcp along that axis.
-assert np.allclose(rm65.TCP_IN_FLANGE[:2], 0.0), "branches assume the tcp on the flange z axis"
-_WRIST_TO_TCP = _D6 + float(rm65.TCP_IN_FLANGE[2])
+_D1, _A2, _D4 = (float(x) for x in (rm65.DH_D[0], rm65.DH_A[2], rm65.DH_D[3]))
 
 
 def _wrap(a: jax.Array) -> jax.Array:
@@ -76,7 +72,7 @@ def ik_branches(pos: jax.Array, rot: jax.Array) -> jax.Array:
     rb = jnp.asarray(rm65.BASE_ROT_IN_ORIGIN, jnp.float32)
     pb = jnp.asarray(rm65.BASE_POS_IN_ORIGIN, jnp.float32)
     r_flange = rb.T @ rot
-    w = rb.T @ (pos - pb) - _WRIST_TO_TCP * r_flange[:, 2]
+    w = rb.T @ (pos - pb) - rm65.WRIST_TO_TCP * r_flange[:, 2]
     rho = jnp.hypot(w[0], w[1])
     v = w[2] - _D1
     c3 = jnp.clip((rho**2 + v**2 - _A2**2 - _D4**2) / (2.0 * _A2 * _D4), -1.0, 1.0)

@@ -101,6 +101,9 @@ def tcp_pose_and_jacobian(q: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array
 # `d = DH_D[3]`. At q3 = 0 the elbow is straight, that distance is greatest and the tcp
 # Jacobian loses a rank.
 SHOULDER_IN_ORIGIN = BASE_POS_IN_ORIGIN + BASE_ROT_IN_ORIGIN @ np.array([0.0, 0.0, DH_D[0]])
+# The flange-to-tcp offset lies along the flange z axis, so the wrist centre is a fixed
+# distance behind the tcp along that axis (`branches` relies on it too).
+assert np.allclose(TCP_IN_FLANGE[:2], 0.0), "the wrist centre assumes the tcp on the flange z axis"
 WRIST_TO_TCP = float(DH_D[5] + TCP_IN_FLANGE[2])  # metres along the tool axis (z)
 
 
