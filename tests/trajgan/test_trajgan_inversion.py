@@ -52,12 +52,16 @@ def test_inversion_reaches_eta_inside_and_rejects_outside(fixture_data, trained,
 
 def test_gradient_steps_do_the_work_from_poor_starts(fixture_data, trained):
     _, held = fixture_data
-    targets = jax.vmap(contact_point)(jnp.asarray(held[128:160]))
+    # 128 held-out targets: the fraction reached is a rate, and on 32 it moved with the CPU's
+    # numerics (the fixture generator is trained in float32 here): 0.84 / 0.91 / 0.91 / 0.91 on
+    # the four 32-target slices on a Zen 5 (AVX-512) machine, 0.89 on all 128, >= 0.9 on the
+    # first slice on Zen 3; the bank alone reaches 0.00-0.06 on each.
+    targets = jax.vmap(contact_point)(jnp.asarray(held[128:256]))
     # a bank of 4 latents: starts are far from most targets, Adam has to close the gap
     coarse = invert(trained, targets, jax.random.key(2), restarts=2, max_steps=0, bank_size=4)
     res = invert(trained, targets, jax.random.key(2), restarts=2, bank_size=4)
-    assert np.mean(np.asarray(coarse.loss) <= 0.02) < 0.5
-    assert np.mean(np.asarray(res.loss) <= 0.02) >= 0.9
+    assert np.mean(np.asarray(coarse.loss) <= 0.02) < 0.25
+    assert np.mean(np.asarray(res.loss) <= 0.02) >= 0.8
     assert np.all(np.asarray(res.loss) <= np.asarray(coarse.loss) + 1e-6)
     assert int(res.steps.max()) > 0
 
