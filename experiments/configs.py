@@ -293,8 +293,9 @@ def parser(
         "--reward",
         choices=REWARDS,
         default=None,
-        help="adapt.reward: alignment reward, two_sided (default; robot->human and human->robot) or "
-        "one_sided (the paper's Eq. reward)",
+        help="adapt.reward: alignment reward's distance, two_sided (default; robot->human and "
+        "human->robot over the whole videos), one_sided (the paper's Eq. reward) or outcome (both "
+        "ways between the last quarters of the execution and the demonstration)",
     )
     add(
         "--rotation",

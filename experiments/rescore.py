@@ -10,18 +10,21 @@ execution is scored, against the demonstrations its trial drew (the trial's rewa
 `experiments.video.reward_key`), by:
 
 - `recorded`: the reward in the log;
-- `two_sided`: the default reward recomputed; it equals `recorded` up to the log's rounding of
-  the priors to 5 decimals (the largest difference is reported: `max_recompute_error`);
+- the run's own reward (`adapt.reward` of its config) recomputed; it equals `recorded` up to
+  the log's rounding of the priors to 5 decimals (the largest difference is reported:
+  `max_recompute_error`);
+- `outcome`, `two_sided`: the rewards of those distances (`adapt.reward.DISTANCES`);
 - `one_sided`: the paper's Eq. reward (robot -> human);
 - `human_to_robot`: the coverage direction alone (`2 two_sided - one_sided`);
-- `two_sided_all_demos`: against every demonstration instead of the trial's draw;
+- `two_sided_all_demos`, `outcome_all_demos`: against every demonstration instead of the
+  trial's draw;
 - `object_change`: no learning and no reward of the method, a diagnostic of what the
   observation holds: the L1 change of the robot's object box from its first to its last
   frame (larger ranks higher);
-- with `--seeds K`: `two_sided_seed1` ... `two_sided_seedK`, the default reward of an IAAformer
-  trained again on the same videos and config from another seed (`WORKDIR/rescore/iaa_seedk`,
-  resumed if there), and `two_sided_ensemble`, the mean of the K + 1 two-sided rewards: how much
-  of the ranking is the training seed.
+- with `--seeds K`: `R_seed1` ... `R_seedK` (`R` the run's reward, e.g. `outcome_seed1`), the
+  run's reward by an IAAformer trained again on the same videos and config from another seed
+  (`WORKDIR/rescore/iaa_seedk`, resumed if there), and `R_ensemble`, the mean of the K + 1
+  rewards: how much of the ranking is the training seed.
 
 Reported per workdir and score: the ROC AUC against the recorded success within each trial
 (the mean over the trials with both outcomes, as `experiments.reward_auc` reports a log) and
@@ -45,9 +48,11 @@ from experiments.reward_auc import reward_ranking
 
 SCORES = (
     "recorded",
+    "outcome",
     "two_sided",
     "one_sided",
     "human_to_robot",
+    "outcome_all_demos",
     "two_sided_all_demos",
     "object_change",
 )
@@ -102,13 +107,14 @@ def rescore(workdir: Path, data: Path | None = None, n_seeds: int = 0) -> dict:
         batch = unwrap_rotations(pad_batch(robot))
         key = video.reward_key(cfg.seed, trial)
 
-        def fit(n_demos, two_sided, p=params, z=z_h, b=batch, k=key):
-            return np.asarray(alignment_fitness(p, b, z, m_h, k, mcfg, n_demos, two_sided))
+        def fit(n_demos, distance, p=params, z=z_h, b=batch, k=key):
+            return np.asarray(alignment_fitness(p, b, z, m_h, k, mcfg, n_demos, distance))
 
-        two = fit(cfg.adapt.reward_demos, True)
-        other = [fit(cfg.adapt.reward_demos, True, p, z) for p, z in models[1:]]
-        one = fit(cfg.adapt.reward_demos, False)
-        every = fit(n_all, True)
+        n_d = cfg.adapt.reward_demos
+        own = fit(n_d, cfg.adapt.reward)
+        outcome, two, one = fit(n_d, "outcome"), fit(n_d, "two_sided"), fit(n_d, "one_sided")
+        other = [fit(n_d, cfg.adapt.reward, p, z) for p, z in models[1:]]
+        every, every_outcome = fit(n_all, "two_sided"), fit(n_all, "outcome")
         for n, r in enumerate(rs):
             box = np.asarray(r["priors"]["object_box"], np.float64)
             row = {
@@ -117,22 +123,24 @@ def rescore(workdir: Path, data: Path | None = None, n_seeds: int = 0) -> dict:
                 "kind": r["kind"],
                 "success": bool(r["success"]),
                 "recorded": float(r["reward"]),
+                "outcome": float(outcome[n]),
                 "two_sided": float(two[n]),
                 "one_sided": float(one[n]),
                 "human_to_robot": float(2 * two[n] - one[n]),
+                "outcome_all_demos": float(every_outcome[n]),
                 "two_sided_all_demos": float(every[n]),
                 "object_change": float(np.abs(box[-1] - box[0]).sum()),
             }
             if other:
-                row.update({f"two_sided_seed{k + 1}": float(o[n]) for k, o in enumerate(other)})
-                row["two_sided_ensemble"] = float(
-                    np.mean([row["two_sided"]] + [float(o[n]) for o in other])
-                )
-            err = max(err, abs(row["two_sided"] - row["recorded"]))
+                rw = cfg.adapt.reward
+                row.update({f"{rw}_seed{k + 1}": float(o[n]) for k, o in enumerate(other)})
+                row[f"{rw}_ensemble"] = float(np.mean([row[rw]] + [float(o[n]) for o in other]))
+            err = max(err, abs(float(own[n]) - row["recorded"]))
             out.append(row)
     names = SCORES
     if n_seeds:
-        names += (*(f"two_sided_seed{k}" for k in range(1, n_seeds + 1)), "two_sided_ensemble")
+        rw = cfg.adapt.reward
+        names += (*(f"{rw}_seed{k}" for k in range(1, n_seeds + 1)), f"{rw}_ensemble")
     scores = {s: reward_ranking([{**r, "reward": r[s]} for r in out]) for s in names}
     return {
         "workdir": str(workdir),

@@ -19,8 +19,9 @@ stream ("novel_layouts" of `cia_jax.seeds`), and rolls out in MuJoCo C, per layo
 executions of `sim.reference.scripted_executions` (reference, static, reach_hold, partial,
 offset). Labels are the simulator's success flags. Every execution is filmed by the head
 camera (unless `--no-head`) and by the scene's recording camera (`sim.camera`), and scored
-with the one-sided (paper) and the two-sided reward, 4 demonstrations drawn with one key per
-layout as a trial draws them; with `align.frame_rate` "native", also with the recording
+with the one-sided (paper), the two-sided and (recording camera) the outcome reward
+(`adapt.reward.DISTANCES`), 4 demonstrations drawn with one key per layout as a trial draws
+them; with `align.frame_rate` "native", also with the recording
 camera's executions resampled to the human fps before the reward (`priors.resample`).
 `--rotation` and `--frame-rate` override `align.rotation` / `align.frame_rate` (a different
 IAAformer: use another `--out`). Reported per task and variant: the ROC AUC of the reward
@@ -72,20 +73,22 @@ def reward_ranking(records: list[dict]) -> dict:
     }
 
 
-# (camera, two-sided reward, robot resampled to the human fps before the reward)
+# (camera, reward distance, robot resampled to the human fps before the reward)
 VARIANTS = (
-    ("head", False, False),
-    ("head", True, False),
-    ("recording", False, False),
-    ("recording", True, False),
-    ("recording", False, True),
-    ("recording", True, True),
+    ("head", "one_sided", False),
+    ("head", "two_sided", False),
+    ("recording", "one_sided", False),
+    ("recording", "two_sided", False),
+    ("recording", "outcome", False),
+    ("recording", "one_sided", True),
+    ("recording", "two_sided", True),
+    ("recording", "outcome", True),
 )
 
 
-def _name(camera: str, two_sided: bool, human_fps: bool = False) -> str:
+def _name(camera: str, distance: str, human_fps: bool = False) -> str:
     rate = "/robot_at_human_fps" if human_fps else ""
-    return f"{camera}/{'two_sided' if two_sided else 'one_sided'}{rate}"
+    return f"{camera}/{distance}{rate}"
 
 
 def auc_within_and_pooled(groups: list[np.ndarray], rewards: list[np.ndarray]) -> dict:
@@ -185,7 +188,7 @@ def scripted_check(
     variants = [
         v for v in VARIANTS if v[0] in res and not (v[2] and cfg.align.frame_rate != "native")
     ]
-    for cam, two, to_human in variants:
+    for cam, distance, to_human in variants:
         p = res[cam].priors
         p = p.replace(wrist_rot=jax.vmap(unwrap_axis_angle)(p.wrist_rot))
         if to_human:
@@ -196,10 +199,12 @@ def scripted_check(
             key = jax.random.fold_in(k_trial, i)  # one reward key per layout, as per trial
             rewards.append(
                 np.asarray(
-                    alignment_fitness(params, sl, z_h, m_h, key, mcfg, cfg.adapt.reward_demos, two)
+                    alignment_fitness(
+                        params, sl, z_h, m_h, key, mcfg, cfg.adapt.reward_demos, distance
+                    )
                 )
             )
-        name = _name(cam, two, to_human)
+        name = _name(cam, distance, to_human)
         row[name] = auc_within_and_pooled(groups, rewards)
         row[name]["rewards"] = np.concatenate(rewards).round(5).tolist()
         row[name]["mean_reward"] = {

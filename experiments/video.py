@@ -69,9 +69,9 @@ def trial_layout(task: str, seed: int, trial: int):
     return scenes.sample_layout(task, seeds.stream_key(seed, "novel_layouts", trial))
 
 
-@functools.partial(jax.jit, static_argnames=("config", "n_demos", "two_sided"))
+@functools.partial(jax.jit, static_argnames=("config", "n_demos", "distance"))
 def nearest_frames(
-    params, robot, z_human, mask_human, key, config, n_demos: int, two_sided: bool = True
+    params, robot, z_human, mask_human, key, config, n_demos: int, distance: str = "two_sided"
 ):
     """The reward's demonstrations and the nearest-neighbour alignment to each (pure, jitted).
 
@@ -80,7 +80,7 @@ def nearest_frames(
       robot: padded batch `[1, T, ...]` of the execution's priors, rotations unwrapped.
       z_human: `[H, T_h, D]` human embeddings; mask_human: `[H, T_h]`.
       key: the trial's reward key; n_demos: demonstrations the reward averages over (static).
-      two_sided: the reward's direction (static; `RunConfig.reward == "two_sided"`).
+      distance: the reward's distance (static; `AdaptConfig.reward`).
 
     Returns:
       `(idx [n_demos], nn [n_demos, T], distance [n_demos], fitness [])`: the demonstrations
@@ -101,11 +101,11 @@ def nearest_frames(
         return jnp.argmax(cos, axis=1), alignment_distance(z, zh, robot.mask[0], mh)
 
     nn, dist = jax.vmap(one)(z_human[idx], mask_human[idx])
-    fit = alignment_fitness(params, robot, z_human, mask_human, key, config, n_demos, two_sided)[0]
+    fit = alignment_fitness(params, robot, z_human, mask_human, key, config, n_demos, distance)[0]
     return idx, nn, dist, fit
 
 
-def align(learned, robot, key: jax.Array, n_demos: int, two_sided: bool = True) -> dict:
+def align(learned, robot, key: jax.Array, n_demos: int, distance: str = "two_sided") -> dict:
     """Nearest-neighbour alignment of one logged execution with the reward's demonstrations.
 
     Args:
@@ -113,7 +113,7 @@ def align(learned, robot, key: jax.Array, n_demos: int, two_sided: bool = True) 
       robot: the execution's `Priors` (unpadded, `T` frames) as logged.
       key: the trial's reward key (`reward_key`).
       n_demos: demonstrations the reward averages over.
-      two_sided: the reward's direction (`RunConfig.reward == "two_sided"`).
+      distance: the reward's distance (`AdaptConfig.reward`).
 
     Returns:
       dict with `demo` (index of the closest of the reward's demonstrations), `nn` `[T]` its
@@ -128,7 +128,7 @@ def align(learned, robot, key: jax.Array, n_demos: int, two_sided: bool = True) 
     lr = learned
     idx, nn, dist, fit = jax.device_get(
         nearest_frames(
-            lr.iaa_params, batch, lr.z_human, lr.mask_human, key, lr.iaa_config, n_demos, two_sided
+            lr.iaa_params, batch, lr.z_human, lr.mask_human, key, lr.iaa_config, n_demos, distance
         )
     )
     b = int(np.argmin(dist))
@@ -380,7 +380,7 @@ def write_videos(
                 logged,
                 key,
                 cfg.adapt.reward_demos,
-                cfg.adapt.reward == "two_sided",
+                cfg.adapt.reward,
             )
             spent["align"] += time.time() - tic
             tic = time.time()

@@ -6,9 +6,11 @@ from __future__ import annotations
 
 import dataclasses
 
-# "two_sided": robot -> human and human -> robot nearest-neighbour distances averaged (coverage
-# of the demonstration's phases); "one_sided": the paper's Eq. reward (`adapt.reward`).
-REWARDS = ("two_sided", "one_sided")
+# The alignment reward's distance (`adapt.reward.DISTANCES`): "two_sided", robot -> human and
+# human -> robot nearest-neighbour distances averaged (coverage of every phase of the
+# demonstration); "one_sided", the paper's Eq. reward; "outcome", the two-sided distance of the
+# last quarter of both videos (the execution ends as the demonstration ends).
+REWARDS = ("two_sided", "one_sided", "outcome")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -25,7 +27,7 @@ class AdaptConfig:
       min_confidence: GAN inversion's success confidence below which a trial is rejected.
       reward_demos: human demonstrations the alignment reward averages over.
       restarts: GAN inversion restarts.
-      reward: `REWARDS`, the alignment reward's direction.
+      reward: `REWARDS`, the alignment reward's distance.
     """
 
     population: int = 64

@@ -177,7 +177,7 @@ class TrialRunner:
             learned.mask_human,
             learned.iaa_config,
             cfg.reward_demos,
-            cfg.reward == "two_sided",
+            cfg.reward,
         )
 
     # -- pieces -------------------------------------------------------------------------

@@ -6,13 +6,23 @@ mean (`cia_jax.align.selection.alignment_distance`, length-independent) averaged
 randomly chosen demonstrations, and return `fitness = -distance` (higher is better), the
 convention of `cia_jax.adapt.tscem`.
 
-`two_sided=True` (the default; `adapt.config.REWARDS`, `AdaptConfig.reward`) departs from the paper: the
-paper's sum is one-sided (robot -> human), so an execution that stays in the demonstration's
-rest or approach frames (a static hand, a reach-and-hold) finds near human frames for every
-one of its frames and scores as well as a success. The two-sided distance
-(`cia_jax.align.selection.two_sided_distance`) also averages the human -> robot direction, so
-every phase of the demonstration must be covered by some robot frame. `two_sided=False` is the
-paper's Eq. reward.
+`distance` (static; the names of `adapt.config.REWARDS`, `AdaptConfig.reward`) picks the
+per-demonstration distance:
+
+- `"one_sided"`: the paper's Eq. reward (robot -> human,
+  `cia_jax.align.selection.alignment_distance`). An execution that stays in the
+  demonstration's rest or approach frames (a static hand, a reach-and-hold) finds near human
+  frames for every one of its frames and scores as well as a success.
+- `"two_sided"` (the default): also the human -> robot direction (`two_sided_distance`), so
+  every phase of the demonstration must be covered by some robot frame.
+- `"outcome"`: the two-sided distance of the last quarter of both videos
+  (`outcome_distance`): the execution must end as the demonstration ends. Within a trial the
+  candidates share the rest and approach phases, which the whole-video distances average in;
+  the task's effect (the door shut, the drawer in) is in the end phase. It ranks close_drawer
+  and close_fridge executions better and open_fridge ones worse than `"two_sided"` (README,
+  "Adapt"), so it is an option, not the default.
+
+The departures from the paper are named, with their measured effect, in the README.
 
 `AlignmentReward` is `alignment_fitness` with its data bound, as a pytree: the weights and
 embeddings are leaves (arguments of whatever program traces it, not constants baked in) and
@@ -29,8 +39,15 @@ import jax.numpy as jnp
 from flax import struct
 
 from cia_jax.align.model import IAAConfig, embed
-from cia_jax.align.selection import alignment_distance, two_sided_distance
+from cia_jax.align.selection import alignment_distance, outcome_distance, two_sided_distance
 from cia_jax.priors.format import Priors
+
+# `AdaptConfig.reward` name -> per-demonstration distance `(z_r, z_h, mask_r, mask_h) -> []`.
+DISTANCES = {
+    "two_sided": two_sided_distance,
+    "one_sided": alignment_distance,
+    "outcome": outcome_distance,
+}
 
 # Frames embedded together in one step of `embed_batch`'s loop over the batch. The IAAformer's
 # activations are `[frames, window, dim]` per layer: a whole population at once (1,024 rollouts
@@ -54,7 +71,7 @@ def embed_batch(params: dict, priors: Priors, config: IAAConfig) -> jax.Array:
     return jax.lax.map(lambda x: embed(params, x, config), priors, batch_size=chunk)
 
 
-@functools.partial(jax.jit, static_argnames=("config", "n_demos", "two_sided"))
+@functools.partial(jax.jit, static_argnames=("config", "n_demos", "distance"))
 def alignment_fitness(
     params: dict,
     robot: Priors,
@@ -63,7 +80,7 @@ def alignment_fitness(
     key: jax.Array,
     config: IAAConfig,
     n_demos: int = 4,
-    two_sided: bool = True,
+    distance: str = "two_sided",
 ) -> jax.Array:
     """Fitness `[B]` of robot executions `robot [B, T, ...]` against human embeddings.
 
@@ -75,15 +92,17 @@ def alignment_fitness(
         that candidates of one iteration are ranked on equal terms).
       config: the IAAformer config (static).
       n_demos: demonstrations averaged over (static).
-      two_sided: robot -> human and human -> robot distances averaged (static); False: the
-        paper's one-sided robot -> human distance.
+      distance: a name of `DISTANCES` (static): "two_sided", "one_sided" (the paper's) or
+        "outcome".
 
     Returns:
       `[B]` negated mean alignment distance (in `[-4, 0]`; higher is better).
     """
+    if distance not in DISTANCES:
+        raise ValueError(f"alignment_fitness: distance {distance!r}; valid: {', '.join(DISTANCES)}")
     idx = jax.random.choice(key, z_human.shape[0], (n_demos,), replace=n_demos > z_human.shape[0])
     z_r = embed_batch(params, robot, config)
-    dist = two_sided_distance if two_sided else alignment_distance
+    dist = DISTANCES[distance]
 
     def one(z, m):
         d = jax.vmap(dist, in_axes=(None, 0, None, 0))(z, z_human[idx], m, mask_human[idx])
@@ -101,7 +120,7 @@ class AlignmentReward:
       z_human: `[H, T_h, D]` human demonstration embeddings; `mask_human` `[H, T_h]`.
       config: the IAAformer config (static).
       n_demos: demonstrations averaged over (static).
-      two_sided: the two-sided distance (static; False: the paper's one-sided one).
+      distance: a name of `DISTANCES` (static; "one_sided" is the paper's).
     """
 
     params: dict
@@ -109,7 +128,7 @@ class AlignmentReward:
     mask_human: jax.Array
     config: IAAConfig = struct.field(pytree_node=False)
     n_demos: int = struct.field(pytree_node=False, default=4)
-    two_sided: bool = struct.field(pytree_node=False, default=True)
+    distance: str = struct.field(pytree_node=False, default="two_sided")
 
     def __call__(self, robot: Priors, key: jax.Array) -> jax.Array:
         return alignment_fitness(
@@ -120,5 +139,5 @@ class AlignmentReward:
             key,
             self.config,
             self.n_demos,
-            two_sided=self.two_sided,
+            distance=self.distance,
         )

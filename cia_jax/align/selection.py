@@ -11,6 +11,12 @@ paper's reward sum (Eq. reward: `sum_t ||z^r_t - z_hat^h_t||^2` with `z_hat^h_t`
 neighbour), so it does not grow with the video length; on unit vectors it equals
 `2 - 2 cos`, in [0, 4]. The adapt stage uses it as the (negated) reward.
 
+`two_sided_distance` averages both directions (every demonstration phase covered);
+`outcome_distance` is the two-sided distance between the last `OUTCOME_FRACTION` of each
+video's real frames: whether the execution ends where the demonstration ends (the door shut,
+the drawer in), which the rest and approach phases, matched by failures and successes alike,
+otherwise outweigh.
+
 Video selection: every video of a task is compared with (up to) 50 other videos of the task;
 videos whose mean alignment distance exceeds the threshold (0.5) are dropped.
 """
@@ -27,6 +33,11 @@ from cia_jax.align.losses import normalize
 
 N_REFERENCES = 50
 THRESHOLD = 0.5
+# Share of each video's real frames `outcome_distance` compares: the last quarter. Chosen on the
+# executions of six default runs (2026-12-24, scored again; README "Adapt"): 0.15 / 0.25 / 0.35 /
+# 0.5 ranked them within trial at a mean AUC of 0.80 / 0.80 / 0.80 / 0.77, 0.25 never below the
+# two-sided distance on any task.
+OUTCOME_FRACTION = 0.25
 
 
 def alignment_distance(
@@ -59,6 +70,31 @@ def two_sided_distance(
     return 0.5 * (
         alignment_distance(z_r, z_h, mask_r, mask_h) + alignment_distance(z_h, z_r, mask_h, mask_r)
     )
+
+
+def tail_mask(mask: jax.Array, fraction: float) -> jax.Array:
+    """`[T]` the real frames of `mask [T]` from `floor((1 - fraction) * n)` on (`n` real
+    frames, counted from the first real one); at least the last real frame."""
+    mask = mask.astype(bool)
+    n = jnp.sum(mask)
+    rank = jnp.cumsum(mask) - 1  # index among the real frames
+    start = jnp.minimum(jnp.floor((1.0 - fraction) * n).astype(rank.dtype), n - 1)
+    return mask & (rank >= start)
+
+
+def outcome_distance(
+    z_r: jax.Array,
+    z_h: jax.Array,
+    mask_r: jax.Array | None = None,
+    mask_h: jax.Array | None = None,
+    fraction: float = OUTCOME_FRACTION,
+) -> jax.Array:
+    """`two_sided_distance` between the last `fraction` of the real frames of `z_r: [T, D]`
+    and of `z_h: [T', D]` (`tail_mask`): the execution's end against the demonstration's end,
+    both ways. Scalar in `[0, 4]`."""
+    mask_r = jnp.ones(z_r.shape[0], bool) if mask_r is None else mask_r
+    mask_h = jnp.ones(z_h.shape[0], bool) if mask_h is None else mask_h
+    return two_sided_distance(z_r, z_h, tail_mask(mask_r, fraction), tail_mask(mask_h, fraction))
 
 
 @jax.jit

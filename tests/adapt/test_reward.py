@@ -20,7 +20,7 @@ def _np_dist(a, b):
     return float(np.mean(np.sum((a - b[nn]) ** 2, axis=1)))
 
 
-def test_two_sided_fitness_matches_numpy_and_one_sided_is_the_paper():
+def test_fitness_distances_match_numpy_and_one_sided_is_the_paper():
     cfg = IAAConfig(window=5, dim=16, heads=2, temporal_layers=1, out_dim=8)
     params = init_params(cfg, jax.random.PRNGKey(0))
     human, robot = (
@@ -29,10 +29,11 @@ def test_two_sided_fitness_matches_numpy_and_one_sided_is_the_paper():
     )
     z_h = embed_batch(params, human, cfg)
     key = jax.random.PRNGKey(3)
+    fit = lambda d: np.asarray(alignment_fitness(params, robot, z_h, human.mask, key, cfg, 2, d))
+    one, outcome = fit("one_sided"), fit("outcome")
     two = np.asarray(alignment_fitness(params, robot, z_h, human.mask, key, cfg, 2))  # the default
-    one = np.asarray(
-        alignment_fitness(params, robot, z_h, human.mask, key, cfg, 2, two_sided=False)
-    )
+    with pytest.raises(ValueError, match="distance 'both'; valid: two_sided, one_sided, outcome"):
+        fit("both")
     idx = np.asarray(jax.random.choice(key, 3, (2,), replace=False))
     z_r = np.asarray(embed_batch(params, robot, cfg), np.float64)
     zh = np.asarray(z_h, np.float64)
@@ -42,6 +43,12 @@ def test_two_sided_fitness_matches_numpy_and_one_sided_is_the_paper():
         ref_two = -np.mean([0.5 * (_np_dist(r, zh[h, :12]) + _np_dist(zh[h, :12], r)) for h in idx])
         assert one[b] == pytest.approx(ref_one, rel=1e-4, abs=1e-6)
         assert two[b] == pytest.approx(ref_two, rel=1e-4, abs=1e-6)
+        # outcome: the two-sided distance of the last quarters (9 -> frames 6..8, 12 -> 9..11)
+        r_end = r[int(0.75 * 9) :]
+        ref_out = -np.mean(
+            [0.5 * (_np_dist(r_end, zh[h, 9:12]) + _np_dist(zh[h, 9:12], r_end)) for h in idx]
+        )
+        assert outcome[b] == pytest.approx(ref_out, rel=1e-4, abs=1e-6)
     assert np.all(np.isfinite(two)) and np.all((two >= -4) & (two <= 0))
 
 

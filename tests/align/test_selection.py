@@ -71,3 +71,31 @@ def test_two_sided_distance_against_numpy_with_masks():
     assert (
         one < 1e-6 and two == pytest.approx(0.5 * ref_distance(z_h, hold), rel=1e-5) and two > 0.1
     )
+
+
+def test_outcome_distance_is_the_two_sided_distance_of_the_last_quarters():
+    rng = np.random.default_rng(2)
+    z_r, z_h = rng.normal(size=(12, 5)), rng.normal(size=(20, 5))
+    m_r, m_h = np.arange(12) < 11, np.arange(20) < 17  # 11 and 17 real frames
+    # numpy reference: slices of the real frames, floor(0.75 n) on
+    tail_r, tail_h = z_r[int(0.75 * 11) : 11], z_h[int(0.75 * 17) : 17]
+    ref = 0.5 * (ref_distance(tail_r, tail_h) + ref_distance(tail_h, tail_r))
+    got = jax.jit(selection.outcome_distance)(
+        jnp.asarray(z_r), jnp.asarray(z_h), jnp.asarray(m_r), jnp.asarray(m_h)
+    )
+    np.testing.assert_allclose(got, ref, rtol=1e-5)
+    # padding at the start (a mask that begins later) counts from the first real frame
+    m_late = (np.arange(12) >= 2) & (np.arange(12) < 12)  # 10 real frames: 2..11
+    want = np.zeros(12, bool)
+    want[2 + int(0.75 * 10) :] = True
+    np.testing.assert_array_equal(selection.tail_mask(jnp.asarray(m_late), 0.25), want)
+    # a one-frame video keeps its frame
+    np.testing.assert_array_equal(
+        selection.tail_mask(jnp.asarray(np.arange(4) < 1), 0.25), [True, False, False, False]
+    )
+    # an execution that never reaches the demonstration's end is far by this distance, while
+    # the two-sided one is diluted by the phases it shares: the first half of the demo, held
+    half = np.concatenate([z_h[:8], np.repeat(z_h[7:8], 9, axis=0)])
+    two = float(selection.two_sided_distance(jnp.asarray(half), jnp.asarray(z_h[:17])))
+    out = float(selection.outcome_distance(jnp.asarray(half), jnp.asarray(z_h[:17])))
+    assert out > 1.5 * two

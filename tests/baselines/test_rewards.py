@@ -34,7 +34,7 @@ def test_alignment_source_matches_reward_and_numpy():
     frames = src.frames(robot, key)
     # the per-frame source is the one-sided (paper's) reward
     ref_fit = np.asarray(
-        alignment_fitness(params, robot, z_h, human.mask, key, cfg, 2, two_sided=False)
+        alignment_fitness(params, robot, z_h, human.mask, key, cfg, 2, distance="one_sided")
     )
     np.testing.assert_allclose(src.fitness(robot, key), ref_fit, rtol=1e-5, atol=1e-6)
     # numpy: nearest neighbour by cosine in each chosen demo, squared distance of unit vectors

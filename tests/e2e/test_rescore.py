@@ -49,7 +49,7 @@ def test_rescore_recomputes_the_logged_reward(tiny_reference, tmp_path):
     for rec in logged:
         e = ex[rec["id"]]
         assert e["recorded"] == rec["reward"] and e["success"] == rec["success"]
-        assert abs(e["two_sided"] - rec["reward"]) < 1e-3
+        assert abs(e["two_sided"] - rec["reward"]) < 1e-3  # the run's reward (the default)
         assert abs(e["human_to_robot"] - (2 * e["two_sided"] - e["one_sided"])) < 1e-6
         box = np.asarray(rec["priors"]["object_box"], np.float64)
         assert e["object_change"] == float(np.abs(box[-1] - box[0]).sum())
@@ -61,9 +61,11 @@ def test_rescore_recomputes_the_logged_reward(tiny_reference, tmp_path):
     lines = [ln for ln in r.stdout.splitlines() if ln.startswith(f"| {work} |")]
     assert [ln.split(" | ")[2] for ln in lines] == [
         "recorded",
+        "outcome",
         "two_sided",
         "one_sided",
         "human_to_robot",
+        "outcome_all_demos",
         "two_sided_all_demos",
         "object_change",
         "two_sided_seed1",
