@@ -194,7 +194,7 @@ def main(argv: list[str] | None = None) -> int:
             sys.stderr.write(f"error: {e}\n")
             return 2
         print(
-            f"[rescore] {w}: {len(rows[-1]['executions'])} executions, two-sided recomputed "
+            f"[rescore] {w}: {len(rows[-1]['executions'])} executions, the run's reward recomputed "
             f"within {rows[-1]['max_recompute_error']:.1e} of the log",
             file=sys.stderr,
         )

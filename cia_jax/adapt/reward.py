@@ -15,8 +15,8 @@ per-demonstration distance:
   frames for every one of its frames and scores as well as a success.
 - `"two_sided"` (the default): also the human -> robot direction (`two_sided_distance`), so
   every phase of the demonstration must be covered by some robot frame.
-- `"outcome"`: the two-sided distance of the last quarter of both videos
-  (`outcome_distance`): the execution must end as the demonstration ends. Within a trial the
+- `"outcome"`: both directions over the last quarter of each video only, each matched in the
+  whole other video (`outcome_distance`): the execution must end as the demonstration ends. Within a trial the
   candidates share the rest and approach phases, which the whole-video distances average in;
   the task's effect (the door shut, the drawer in) is in the end phase. It ranks close_drawer
   and close_fridge executions better and open_fridge ones worse than `"two_sided"` (README,

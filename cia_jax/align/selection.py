@@ -12,10 +12,11 @@ neighbour), so it does not grow with the video length; on unit vectors it equals
 `2 - 2 cos`, in [0, 4]. The adapt stage uses it as the (negated) reward.
 
 `two_sided_distance` averages both directions (every demonstration phase covered);
-`outcome_distance` is the two-sided distance between the last `OUTCOME_FRACTION` of each
-video's real frames: whether the execution ends where the demonstration ends (the door shut,
-the drawer in), which the rest and approach phases, matched by failures and successes alike,
-otherwise outweigh.
+`outcome_distance` averages both directions over the last `OUTCOME_FRACTION` of each video's
+real frames only, each matched against the whole other video: the execution's end must look
+like some demonstration frame, and the demonstration's end (the door shut, the drawer in) must
+be reached by some execution frame. The rest and approach phases, matched by failures and
+successes alike, otherwise outweigh it.
 
 Video selection: every video of a task is compared with (up to) 50 other videos of the task;
 videos whose mean alignment distance exceeds the threshold (0.5) are dropped.
@@ -33,10 +34,9 @@ from cia_jax.align.losses import normalize
 
 N_REFERENCES = 50
 THRESHOLD = 0.5
-# Share of each video's real frames `outcome_distance` compares: the last quarter. Chosen on the
-# executions of six default runs (2026-12-24, scored again; README "Adapt"): 0.15 / 0.25 / 0.35 /
-# 0.5 ranked them within trial at a mean AUC of 0.80 / 0.80 / 0.80 / 0.77, 0.25 never below the
-# two-sided distance on any task.
+# Share of each video's real frames whose nearest neighbours `outcome_distance` averages: the last
+# quarter (0.15 / 0.25 / 0.35 / 0.5 ranked the executions of six default runs about alike,
+# 2026-12-24, a throwaway scan; README "Adapt").
 OUTCOME_FRACTION = 0.25
 
 
@@ -89,12 +89,16 @@ def outcome_distance(
     mask_h: jax.Array | None = None,
     fraction: float = OUTCOME_FRACTION,
 ) -> jax.Array:
-    """`two_sided_distance` between the last `fraction` of the real frames of `z_r: [T, D]`
-    and of `z_h: [T', D]` (`tail_mask`): the execution's end against the demonstration's end,
-    both ways. Scalar in `[0, 4]`."""
+    """Mean of `alignment_distance` over the last `fraction` of the real frames of `z_r: [T, D]`
+    (`tail_mask`) against all real frames of `z_h: [T', D]`, and the same from `z_h`'s last
+    `fraction` to all of `z_r`: the execution's end and the demonstration's end, each matched
+    in the whole other video. Scalar in `[0, 4]`."""
     mask_r = jnp.ones(z_r.shape[0], bool) if mask_r is None else mask_r
     mask_h = jnp.ones(z_h.shape[0], bool) if mask_h is None else mask_h
-    return two_sided_distance(z_r, z_h, tail_mask(mask_r, fraction), tail_mask(mask_h, fraction))
+    return 0.5 * (
+        alignment_distance(z_r, z_h, tail_mask(mask_r, fraction), mask_h)
+        + alignment_distance(z_h, z_r, tail_mask(mask_h, fraction), mask_r)
+    )
 
 
 @jax.jit

@@ -43,10 +43,9 @@ def test_fitness_distances_match_numpy_and_one_sided_is_the_paper():
         ref_two = -np.mean([0.5 * (_np_dist(r, zh[h, :12]) + _np_dist(zh[h, :12], r)) for h in idx])
         assert one[b] == pytest.approx(ref_one, rel=1e-4, abs=1e-6)
         assert two[b] == pytest.approx(ref_two, rel=1e-4, abs=1e-6)
-        # outcome: the two-sided distance of the last quarters (9 -> frames 6..8, 12 -> 9..11)
-        r_end = r[int(0.75 * 9) :]
+        # outcome: the last quarters (9 -> frames 6..8, 12 -> 9..11) against the whole videos
         ref_out = -np.mean(
-            [0.5 * (_np_dist(r_end, zh[h, 9:12]) + _np_dist(zh[h, 9:12], r_end)) for h in idx]
+            [0.5 * (_np_dist(r[6:], zh[h, :12]) + _np_dist(zh[h, 9:12], r)) for h in idx]
         )
         assert outcome[b] == pytest.approx(ref_out, rel=1e-4, abs=1e-6)
     assert np.all(np.isfinite(two)) and np.all((two >= -4) & (two <= 0))
