@@ -295,7 +295,7 @@ def parser(
         default=None,
         help="adapt.reward: alignment reward's distance, two_sided (default; robot->human and "
         "human->robot over the whole videos), one_sided (the paper's Eq. reward) or outcome (both "
-        "ways between the last quarters of the execution and the demonstration)",
+        "ways, over the last quarter of each video, each matched in the whole other video)",
     )
     add(
         "--rotation",

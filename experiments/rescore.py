@@ -111,8 +111,8 @@ def rescore(workdir: Path, data: Path | None = None, n_seeds: int = 0) -> dict:
             return np.asarray(alignment_fitness(p, b, z, m_h, k, mcfg, n_demos, distance))
 
         n_d = cfg.adapt.reward_demos
-        own = fit(n_d, cfg.adapt.reward)
         outcome, two, one = fit(n_d, "outcome"), fit(n_d, "two_sided"), fit(n_d, "one_sided")
+        own = {"outcome": outcome, "two_sided": two, "one_sided": one}[cfg.adapt.reward]
         other = [fit(n_d, cfg.adapt.reward, p, z) for p, z in models[1:]]
         every, every_outcome = fit(n_all, "two_sided"), fit(n_all, "outcome")
         for n, r in enumerate(rs):

@@ -8,8 +8,9 @@ import dataclasses
 
 # The alignment reward's distance (`adapt.reward.DISTANCES`): "two_sided", robot -> human and
 # human -> robot nearest-neighbour distances averaged (coverage of every phase of the
-# demonstration); "one_sided", the paper's Eq. reward; "outcome", the two-sided distance of the
-# last quarter of both videos (the execution ends as the demonstration ends).
+# demonstration); "one_sided", the paper's Eq. reward; "outcome", both directions averaged over
+# the last quarter of each video only, each end frame matched in the whole other video (the
+# execution ends as the demonstration ends).
 REWARDS = ("two_sided", "one_sided", "outcome")
 
 

@@ -16,9 +16,9 @@ per-demonstration distance:
 - `"two_sided"` (the default): also the human -> robot direction (`two_sided_distance`), so
   every phase of the demonstration must be covered by some robot frame.
 - `"outcome"`: both directions over the last quarter of each video only, each matched in the
-  whole other video (`outcome_distance`): the execution must end as the demonstration ends. Within a trial the
-  candidates share the rest and approach phases, which the whole-video distances average in;
-  the task's effect (the door shut, the drawer in) is in the end phase. It ranks close_drawer
+  whole other video (`outcome_distance`): the execution must end as the demonstration ends.
+  Within a trial the candidates share the rest and approach phases, which the whole-video
+  distances average in; the task's effect (the door shut, the drawer in) is in the end phase. It ranks close_drawer
   and close_fridge executions better and open_fridge ones worse than `"two_sided"` (README,
   "Adapt"), so it is an option, not the default.
 

@@ -73,27 +73,19 @@ def test_two_sided_distance_against_numpy_with_masks():
     )
 
 
-def _ref_tail(z_a, z_b, start):
-    """numpy: mean over z_a[start:] of the squared distance to the cosine-nearest z_b frame."""
-    unit = lambda z: z / np.linalg.norm(z, axis=-1, keepdims=True)
-    a, b = unit(z_a), unit(z_b)
-    nn = np.argmax(a @ b.T, axis=1)
-    return float(np.mean(np.sum((a - b[nn]) ** 2, axis=1)[start:]))
-
-
 def test_outcome_distance_matches_the_last_quarters_to_the_whole_other_video():
     rng = np.random.default_rng(2)
     z_r, z_h = rng.normal(size=(12, 5)), rng.normal(size=(20, 5))
     m_r, m_h = np.arange(12) < 11, np.arange(20) < 17  # 11 and 17 real frames
     # numpy reference: the real frames, the tails from floor(0.75 n) on
     r, h = z_r[:11], z_h[:17]
-    ref = 0.5 * (_ref_tail(r, h, int(0.75 * 11)) + _ref_tail(h, r, int(0.75 * 17)))
+    ref = 0.5 * (ref_distance(r[int(0.75 * 11) :], h) + ref_distance(h[int(0.75 * 17) :], r))
     got = jax.jit(selection.outcome_distance)(
         jnp.asarray(z_r), jnp.asarray(z_h), jnp.asarray(m_r), jnp.asarray(m_h)
     )
     np.testing.assert_allclose(got, ref, rtol=1e-5)
     # padding at the start (a mask that begins later) counts from the first real frame
-    m_late = (np.arange(12) >= 2) & (np.arange(12) < 12)  # 10 real frames: 2..11
+    m_late = np.arange(12) >= 2  # 10 real frames: 2..11
     want = np.zeros(12, bool)
     want[2 + int(0.75 * 10) :] = True
     np.testing.assert_array_equal(selection.tail_mask(jnp.asarray(m_late), 0.25), want)
