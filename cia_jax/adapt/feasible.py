@@ -14,7 +14,8 @@ its controller can track; we make that explicit and checkable:
 i.e. the joint path the simulated controller itself commands, at `speed_scale` (< 1) of the
 vendor speed limits, mapped back to tcp poses. `within_reach` first moves every row whose wrist
 centre lies farther from the shoulder than the arm reaches with the elbow bent by
-`ELBOW_MARGIN` onto that sphere (along the line to the shoulder, the orientation kept): where a
+`ELBOW_MARGIN` onto that sphere (its tool axis first turned about the tcp by up to `MAX_TILT`,
+then what is left along the line to the shoulder): where a
 generated path asks for more than the arm's reach (the door's outer side on close_fridge, the
 far drawer handles), the controller alone would stretch the elbow straight, where the tcp
 Jacobian loses a rank, cross to the other elbow branch and chatter between rows; the streamed
@@ -50,7 +51,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from cia_jax.kinematics import rm65
-from cia_jax.kinematics.rotations import axis_angle_to_matrix
+from cia_jax.kinematics.rotations import axis_angle_to_matrix, matrix_to_axis_angle
 from cia_jax.sim import control, rollout
 
 # Fraction of the vendor joint speed limits a plan may use. The streaming adapters interpolate
@@ -68,18 +69,59 @@ SPEED_SCALE = 0.65
 # default runs' G(v_init), the plans the streaming safety checks accept, with 10 / 20 / 30 deg:
 # close_fridge 12 (none) -> 21 / 28 / 30 of 30, open_drawer 8 -> 14 / 20 / 22 (speed scale 0.75).
 ELBOW_MARGIN = float(np.deg2rad(20.0))
+# Most a row's tool axis is turned about the tcp to bring its wrist centre within reach before
+# the tcp itself is moved (`within_reach`). Moving the tcp takes the hand off where the
+# generator put it: on close_fridge the open door's handle lay 5-10 cm beyond reach for the
+# generated hand orientation in the trials with no success, and on close_drawer the pulled end
+# of the push slid back along the reach sphere while the hand was hooked, reopening the drawer
+# 1-6 cm (failed candidates retracted 2.1 cm after their farthest planned row, G(v) itself
+# 0.7 cm). On the G(v_init) of close_fridge's default run (Zen 5, 2026-12-24) rows move by more
+# than 1 mm in 19 of 30 trials (up to 16 cm) without the turn, 5 (up to 4.9 cm) with 30 deg,
+# none with 45 deg; adaptation with 2 iterations, close_fridge 0.50 / 0.70 / 0.77 and
+# close_drawer 0.70 / 0.73 / 0.73 at 0 / 30 / 45 deg (README, "Adapt"). The turn follows the
+# overreach row by row: a path 30 cm past reach turns the hand so fast between rows that the
+# 20 ms stream's IK between them is refused by the safety checks (tests/adapt/test_feasible.py
+# streams one 20 cm past; the generated paths of the default runs reached at most 16 cm past).
+MAX_TILT = float(np.deg2rad(45.0))
 
 
-def within_reach(traj: jax.Array, elbow_margin: float = ELBOW_MARGIN) -> jax.Array:
-    """`traj [steps, >=6]` with each row's tcp position moved, where its wrist centre
-    (`rm65.wrist_centre_in_origin`) is farther from the shoulder than `rm65.wrist_reach(
-    elbow_margin)`, along the shoulder-wrist line onto that sphere; the orientation and every
-    other column are kept, and reachable rows are returned unchanged."""
+def tilt_into_reach(x: jax.Array, reach: float, max_tilt: float = MAX_TILT) -> jax.Array:
+    """Row `x [>=6]` (tcp position, axis-angle, ...) with its tool axis turned about the tcp,
+    towards the shoulder-to-tcp line, by the least angle, at most `max_tilt` radians, that
+    brings the wrist centre within `reach` of the shoulder; rows already within reach, and
+    every column but the rotation, are returned unchanged.
+
+    The wrist centre is `tcp - L z` (`L = rm65.WRIST_TO_TCP`, `z` the tool axis), so with
+    `u = tcp - shoulder`, `d = |u|`: `|tcp - L z - shoulder| <= reach` exactly when the angle
+    between `z` and `u` is at most `arccos((d^2 + L^2 - reach^2) / (2 L d))`."""
+    rot = axis_angle_to_matrix(x[3:6])
+    u = x[:3] - jnp.asarray(rm65.SHOULDER_IN_ORIGIN, jnp.float32)
+    d = jnp.maximum(jnp.linalg.norm(u), 1e-9)
+    big_l, z = rm65.WRIST_TO_TCP, rot[:, 2]
+    angle_ok = jnp.arccos(jnp.clip((d * d + big_l**2 - reach**2) / (2.0 * big_l * d), -1.0, 1.0))
+    angle_now = jnp.arccos(jnp.clip(jnp.dot(z, u / d), -1.0, 1.0))
+    axis = jnp.cross(z, u / d)
+    n = jnp.linalg.norm(axis)
+    tilt = jnp.where(n > 1e-6, jnp.clip(angle_now - angle_ok, 0.0, max_tilt), 0.0)
+    turned = axis_angle_to_matrix(axis / jnp.maximum(n, 1e-9) * tilt) @ rot
+    return jnp.where(tilt > 0.0, x.at[3:6].set(matrix_to_axis_angle(turned)), x)
+
+
+def within_reach(
+    traj: jax.Array, elbow_margin: float = ELBOW_MARGIN, max_tilt: float = MAX_TILT
+) -> jax.Array:
+    """`traj [steps, >=6]` with each row whose wrist centre (`rm65.wrist_centre_in_origin`) is
+    farther from the shoulder than `rm65.wrist_reach(elbow_margin)` brought onto that sphere:
+    first its tool axis turned about the tcp by up to `max_tilt` (`tilt_into_reach`), then,
+    for what is left, its tcp moved along the shoulder-wrist line (the turned orientation
+    kept); the gripper column is kept, and reachable rows are returned unchanged."""
     traj = jnp.asarray(traj, jnp.float32)
     reach = rm65.wrist_reach(elbow_margin)
     shoulder = jnp.asarray(rm65.SHOULDER_IN_ORIGIN, jnp.float32)
 
     def row(x):
+        if max_tilt > 0.0:
+            x = tilt_into_reach(x, reach, max_tilt)
         rot = axis_angle_to_matrix(x[3:6])
         rel = rm65.wrist_centre_in_origin(x[:3], rot) - shoulder
         dist = jnp.linalg.norm(rel)

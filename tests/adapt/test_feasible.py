@@ -64,22 +64,24 @@ def test_plans_compile_once():
     assert dataclasses.is_dataclass(SimRobot)
 
 
-def _overreaching(task="open_drawer", seed=3):
-    """The reference's first pose held, its tcp pushed 30 cm out from the shoulder over rows
-    8-32 (past the arm's reach) and brought back by row 60."""
+def _overreaching(task="open_drawer", seed=3, amount=0.3):
+    """The reference's first pose held, its tcp pushed `amount` metres out from the shoulder
+    over rows 8-32 (past the arm's reach) and brought back by row 60."""
     traj = _reference(task, seed)
     out = np.repeat(traj[:1], STEPS, axis=0)
     out_dir = out[0, :3] - rm65.SHOULDER_IN_ORIGIN
     out_dir /= np.linalg.norm(out_dir)
     rows = np.arange(STEPS)
     s = np.clip((rows - 8) / 24, 0, 1) - np.clip((rows - 40) / 20, 0, 1)
-    out[:, :3] += 0.3 * s[:, None] * out_dir
+    out[:, :3] += amount * s[:, None] * out_dir
     return out
 
 
 def test_within_reach_moves_only_rows_out_of_reach_onto_the_reach_sphere():
+    """Without the turn (`max_tilt=0`) the tcp of a row out of reach moves along the
+    shoulder-wrist line onto the sphere, the rotation kept."""
     traj = _overreaching()
-    got = np.asarray(feasible.within_reach(jnp.asarray(traj)))
+    got = np.asarray(feasible.within_reach(jnp.asarray(traj), max_tilt=0.0))
     rot = Rotation.from_rotvec(traj[:, 3:6]).as_matrix()  # scipy: an independent rotation
     wrist = traj[:, :3] - rot[:, :, 2] * rm65.WRIST_TO_TCP
     dist = np.linalg.norm(wrist - rm65.SHOULDER_IN_ORIGIN, axis=1)
@@ -95,12 +97,54 @@ def test_within_reach_moves_only_rows_out_of_reach_onto_the_reach_sphere():
     np.testing.assert_allclose(cos[outside], 1.0, atol=1e-6)  # pulled toward the shoulder
 
 
+def _wrist_dist(pos, rotvec):
+    rot = Rotation.from_rotvec(rotvec).as_matrix()  # scipy: an independent rotation
+    return np.linalg.norm(pos - rot[..., 2] * rm65.WRIST_TO_TCP - rm65.SHOULDER_IN_ORIGIN, axis=-1)
+
+
+def test_within_reach_turns_the_hand_about_the_tcp_by_the_least_angle_first():
+    """A row out of reach keeps its tcp and has its tool axis turned, in the plane of the tool
+    axis and the shoulder-to-tcp line, by the least angle that brings the wrist centre onto the
+    reach sphere (found by bisection on the scipy-rotated axis); beyond `MAX_TILT` the turn
+    stops there and the tcp moves for the rest."""
+    traj = _overreaching()
+    got = np.asarray(feasible.within_reach(jnp.asarray(traj)))
+    reach = rm65.wrist_reach(feasible.ELBOW_MARGIN)
+    dist = _wrist_dist(traj[:, :3], traj[:, 3:6])
+    inside, outside = dist <= reach, dist > reach + 1e-4
+    np.testing.assert_allclose(got[inside], traj[inside], atol=1e-6)
+    np.testing.assert_array_equal(got[:, 6], traj[:, 6].astype(np.float32))
+    np.testing.assert_allclose(_wrist_dist(got[outside, :3], got[outside, 3:6]), reach, atol=1e-5)
+    z0 = Rotation.from_rotvec(traj[:, 3:6]).as_matrix()[:, :, 2]
+    z1 = Rotation.from_rotvec(got[:, 3:6]).as_matrix()[:, :, 2]
+    turned = np.degrees(np.arccos(np.clip(np.sum(z0 * z1, axis=1), -1, 1)))
+    kept = np.linalg.norm(got[:, :3] - traj[:, :3], axis=1) < 1e-6
+    assert kept[outside].sum() >= 4 and (~kept[outside]).sum() >= 4  # both cases are tested
+    np.testing.assert_allclose(turned[outside & ~kept], np.degrees(feasible.MAX_TILT), atol=0.05)
+    for i in np.flatnonzero(outside & kept):
+        u = traj[i, :3] - rm65.SHOULDER_IN_ORIGIN
+        axis = np.cross(z0[i], u / np.linalg.norm(u))
+        axis /= np.linalg.norm(axis)
+        r0 = Rotation.from_rotvec(traj[i, 3:6])
+        lo, hi = 0.0, feasible.MAX_TILT  # the wrist distance falls as the axis turns to u
+        for _ in range(60):
+            mid = 0.5 * (lo + hi)
+            d = _wrist_dist(traj[i, :3], (Rotation.from_rotvec(axis * mid) * r0).as_rotvec())
+            lo, hi = (mid, hi) if d > reach else (lo, mid)
+        assert abs(turned[i] - np.degrees(hi)) < 0.05, (i, turned[i], np.degrees(hi))
+        want = (Rotation.from_rotvec(axis * hi) * r0).as_matrix()
+        got_m = Rotation.from_rotvec(got[i, 3:6]).as_matrix()
+        np.testing.assert_allclose(got_m, want, atol=2e-4)
+
+
 def test_plan_of_an_overreaching_trajectory_keeps_the_elbow_bent_and_streams():
     """Tracked as it is, the overreaching path stretches the elbow straight (q3 = 0, where the
     tcp Jacobian loses a rank) and the streamed path is refused (joint 3 over its speed); the
     plan keeps the elbow bent by `ELBOW_MARGIN` and passes the streaming checks, whose own IK
-    finds the elbow bent all along the 20 ms stream."""
-    traj = jnp.asarray(_overreaching())
+    finds the elbow bent all along the 20 ms stream. 20 cm out: past the farthest a generated
+    `G(v_init)` of the default runs asked (16 cm, close_fridge); at 30 cm the hand's turn
+    (`MAX_TILT`) changes so fast between rows that the stream's IK between them is refused."""
+    traj = jnp.asarray(_overreaching(amount=0.2))
     robot = SimRobot("open_drawer", substeps=SUBSTEPS, perturb=False)
 
     @jax.jit
