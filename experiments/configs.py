@@ -293,9 +293,9 @@ def parser(
         "--reward",
         choices=REWARDS,
         default=None,
-        help="adapt.reward: alignment reward's distance, two_sided (default; robot->human and "
-        "human->robot over the whole videos), one_sided (the paper's Eq. reward) or outcome (both "
-        "ways, over the last quarter of each video, each matched in the whole other video)",
+        help="adapt.reward: alignment reward's distance, outcome (default; robot->human and "
+        "human->robot over the last quarter of each video, each matched in the whole other video), "
+        "two_sided (both ways over the whole videos) or one_sided (the paper's Eq. reward)",
     )
     add(
         "--rotation",

@@ -6,7 +6,9 @@ from __future__ import annotations
 
 import dataclasses
 
-# The alignment reward's distance (`adapt.reward.DISTANCES`): "two_sided", robot -> human and
+# The alignment reward's distance (`adapt.reward.DISTANCES`; the run's default "outcome", since
+# 2026-12-24: with the planner's hand turn, 2 iterations reach 0.8 or more on five of the six
+# tasks against three with "two_sided", README "Adapt"): "two_sided", robot -> human and
 # human -> robot nearest-neighbour distances averaged (coverage of every phase of the
 # demonstration); "one_sided", the paper's Eq. reward; "outcome", both directions averaged over
 # the last quarter of each video only, each end frame matched in the whole other video (the
@@ -39,7 +41,7 @@ class AdaptConfig:
     min_confidence: float = 0.99
     reward_demos: int = 4
     restarts: int = 8
-    reward: str = "two_sided"
+    reward: str = "outcome"
 
     def __post_init__(self):
         if self.reward not in REWARDS:

@@ -13,7 +13,8 @@ per-demonstration distance:
   `cia_jax.align.selection.alignment_distance`). An execution that stays in the
   demonstration's rest or approach frames (a static hand, a reach-and-hold) finds near human
   frames for every one of its frames and scores as well as a success.
-- `"two_sided"` (the default): also the human -> robot direction (`two_sided_distance`), so
+- `"two_sided"` (these functions' default; the run's, `AdaptConfig.reward`, is `"outcome"`):
+  also the human -> robot direction (`two_sided_distance`), so
   every phase of the demonstration must be covered by some robot frame.
 - `"outcome"`: both directions over the last quarter of each video only, each matched in the
   whole other video (`outcome_distance`): the execution must end as the demonstration ends.

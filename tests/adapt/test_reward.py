@@ -52,7 +52,7 @@ def test_fitness_distances_match_numpy_and_one_sided_is_the_paper():
 
 
 def test_adapt_config_reward_choice():
-    assert AdaptConfig().reward == "two_sided"
+    assert AdaptConfig().reward == "outcome"
     with pytest.raises(ValueError, match="one_sided"):
         AdaptConfig(reward="symmetric")
 

@@ -49,12 +49,12 @@ def test_rescore_recomputes_the_logged_reward(tiny_reference, tmp_path):
     for rec in logged:
         e = ex[rec["id"]]
         assert e["recorded"] == rec["reward"] and e["success"] == rec["success"]
-        assert abs(e["two_sided"] - rec["reward"]) < 1e-3  # the run's reward (the default)
+        assert abs(e["outcome"] - rec["reward"]) < 1e-3  # the run's reward (the default)
         assert abs(e["human_to_robot"] - (2 * e["two_sided"] - e["one_sided"])) < 1e-6
         box = np.asarray(rec["priors"]["object_box"], np.float64)
         assert e["object_change"] == float(np.abs(box[-1] - box[0]).sum())
-        assert e["two_sided_ensemble"] == float(np.mean([e["two_sided"], e["two_sided_seed1"]]))
-    assert any(abs(e["two_sided_seed1"] - e["two_sided"]) > 1e-4 for e in ex.values())
+        assert e["outcome_ensemble"] == float(np.mean([e["outcome"], e["outcome_seed1"]]))
+    assert any(abs(e["outcome_seed1"] - e["outcome"]) > 1e-4 for e in ex.values())
     want = reward_ranking(logged)  # NaN AUC (a trial of one outcome) is null in the JSON
     want["auc"] = None if np.isnan(want["auc"]) else want["auc"]
     assert row["scores"]["recorded"] == want
@@ -68,8 +68,8 @@ def test_rescore_recomputes_the_logged_reward(tiny_reference, tmp_path):
         "outcome_all_demos",
         "two_sided_all_demos",
         "object_change",
-        "two_sided_seed1",
-        "two_sided_ensemble",
+        "outcome_seed1",
+        "outcome_ensemble",
     ]
     (work / "results.json").unlink()
     r = _run([sys.executable, "-m", "experiments.rescore", str(work)])
