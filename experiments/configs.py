@@ -26,7 +26,7 @@ TOGETHER = ("auto", "on", "off")
 VIDEO_TRIALS = 3  # trials whose policy executions `experiments.run` renders by default
 CAMERA_KEYS = ("fx", "fy", "cx", "cy", "width", "height")
 ROTATIONS = ("axis_angle", "6d")
-FRAME_RATES = ("native", "robot")
+FRAME_RATES = ("native", "robot", "human")
 
 
 class ConfigError(ValueError):
@@ -50,9 +50,15 @@ class AlignConfig:
     # how the wrist / tcp rotation is fed (`IAAConfig.rotation`): "axis_angle" or "6d"
     rotation: str = "axis_angle"
     # the clock both embodiments are embedded on: "native" (human videos at their fps, robot
-    # executions at one row per plan step) or "robot" (human videos resampled to the robot's
-    # row rate before the IAAformer is trained and the reward embeds them)
-    frame_rate: str = "native"
+    # executions at one row per plan step), "robot" (human videos resampled to the robot's
+    # row rate before the IAAformer is trained and the reward embeds them) or "human" (robot
+    # executions resampled to the human fps before the reward embeds them; the IAAformer
+    # trains on the human videos as they are)
+    frame_rate: str = "human"
+    # probability that a hindsight object negative is the video's own object stream stalled
+    # part way (`HindsightConfig.p_stall`) rather than another video's first object frame;
+    # 0 is the paper's augmentation
+    stall: float = 0.5
 
     def __post_init__(self):
         if self.rotation not in ROTATIONS:
@@ -61,6 +67,8 @@ class AlignConfig:
             raise ConfigError(
                 f"align.frame_rate '{self.frame_rate}'; valid: {', '.join(FRAME_RATES)}"
             )
+        if not 0.0 <= self.stall <= 1.0:
+            raise ConfigError(f"align.stall {self.stall}: a probability in [0, 1]")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -307,8 +315,17 @@ def parser(
         "--frame-rate",
         choices=FRAME_RATES,
         default=None,
-        help=f"align.frame_rate: native (default {d.align.frame_rate}: each embodiment at its own "
-        "rate) or robot (the human videos resampled to the robot's row rate)",
+        help=f"align.frame_rate (default {d.align.frame_rate}): native (each embodiment at its own "
+        "rate), robot (the human videos resampled to the robot's row rate) or human (the robot's "
+        "executions resampled to the human fps before the reward)",
+    )
+    add(
+        "--stall",
+        type=float,
+        default=None,
+        help=f"align.stall: probability that a hindsight object negative of the IAAformer is the "
+        f"video's own object stream stalled part way (default {d.align.stall}; 0: the paper's "
+        "augmentation, another video's first object frame)",
     )
     add(
         "--trials",
@@ -385,6 +402,7 @@ def from_flags(args: argparse.Namespace) -> RunConfig:
         "adapt.reward": args.reward,
         "align.rotation": args.rotation,
         "align.frame_rate": args.frame_rate,
+        "align.stall": args.stall,
         "sim.rollouts": args.rollouts,
         "sim.trials_together": args.trials_together,
         "hardware.kind": args.hardware,

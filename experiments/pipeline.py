@@ -89,13 +89,25 @@ def align_priors(cfg, priors: list) -> list:
     """The human videos as the IAAformer is trained on and the reward embeds them: resampled
     from the human fps (`priors.synthetic.FPS`) to the robot's row rate (`trials.plan_dt`)
     when `cfg.align.frame_rate == "robot"`, else as they are. TrajGAN keeps the originals."""
-    if cfg.align.frame_rate == "native":
+    if cfg.align.frame_rate != "robot":
         return list(priors)
     from cia_jax.priors.resample import resample_rate
     from cia_jax.priors.synthetic import FPS
     from experiments.trials import plan_dt
 
     return [resample_rate(p, FPS, 1.0 / plan_dt(cfg)) for p in priors]
+
+
+def reward_resample(cfg) -> tuple[float, float] | None:
+    """`(robot_hz, human_hz)` with `cfg.align.frame_rate == "human"` (the reward resamples the
+    robot's executions to the human fps before embedding them), else None
+    (`AlignmentReward.resample`)."""
+    if cfg.align.frame_rate != "human":
+        return None
+    from cia_jax.priors.synthetic import FPS
+    from experiments.trials import plan_dt
+
+    return (1.0 / plan_dt(cfg), FPS)
 
 
 def iaaformer_config(cfg, seed_offset: int = 0):
@@ -108,7 +120,9 @@ def iaaformer_config(cfg, seed_offset: int = 0):
     acfg = align_train.get_config(quick=cfg.quick, task=cfg.task, seed=seed)
     acfg = dataclasses.replace(acfg, epochs=max(1, cfg.align.train_steps // acfg.steps_per_epoch))
     return dataclasses.replace(
-        acfg, model=dataclasses.replace(acfg.model, rotation=cfg.align.rotation)
+        acfg,
+        model=dataclasses.replace(acfg.model, rotation=cfg.align.rotation),
+        aug=dataclasses.replace(acfg.aug, p_stall=cfg.align.stall),
     )
 
 
@@ -178,6 +192,7 @@ def learn_stage(cfg, priors: list, workdir: Path):
         directions=dirs,
         z_human=z,
         mask_human=batch.mask,
+        reward_resample=reward_resample(cfg),
     )
     return learned, {"iaaformer_s": t1 - t0, "trajgan_s": t2 - t1}
 

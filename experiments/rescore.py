@@ -91,6 +91,7 @@ def rescore(workdir: Path, data: Path | None = None, n_seeds: int = 0) -> dict:
         p_k = align_train.train(acfg, where, aligned).params  # the run's own: restored only
         models.append((p_k, embed_batch(p_k, humans, mcfg)))
     (params, z_h), m_h = models[0], humans.mask
+    rate = pipeline.reward_resample(cfg)  # the run's clock for the robot's executions
     n_all = int(z_h.shape[0])
     lines = (workdir / "executions.jsonl").read_text().splitlines()
     recs = [r for r in (json.loads(x) for x in lines if x.strip()) if r.get("reward") is not None]
@@ -108,7 +109,7 @@ def rescore(workdir: Path, data: Path | None = None, n_seeds: int = 0) -> dict:
         key = video.reward_key(cfg.seed, trial)
 
         def fit(n_demos, distance, p=params, z=z_h, b=batch, k=key):
-            return np.asarray(alignment_fitness(p, b, z, m_h, k, mcfg, n_demos, distance))
+            return np.asarray(alignment_fitness(p, b, z, m_h, k, mcfg, n_demos, distance, rate))
 
         n_d = cfg.adapt.reward_demos
         outcome, two, one = fit(n_d, "outcome"), fit(n_d, "two_sided"), fit(n_d, "one_sided")

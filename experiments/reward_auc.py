@@ -186,7 +186,7 @@ def scripted_check(
     }
     k_trial = seeds.stream_key(cfg.seed, "adapt")
     variants = [
-        v for v in VARIANTS if v[0] in res and not (v[2] and cfg.align.frame_rate != "native")
+        v for v in VARIANTS if v[0] in res and not (v[2] and cfg.align.frame_rate == "robot")
     ]
     for cam, distance, to_human in variants:
         p = res[cam].priors

@@ -69,9 +69,17 @@ def trial_layout(task: str, seed: int, trial: int):
     return scenes.sample_layout(task, seeds.stream_key(seed, "novel_layouts", trial))
 
 
-@functools.partial(jax.jit, static_argnames=("config", "n_demos", "distance"))
+@functools.partial(jax.jit, static_argnames=("config", "n_demos", "distance", "resample"))
 def nearest_frames(
-    params, robot, z_human, mask_human, key, config, n_demos: int, distance: str = "two_sided"
+    params,
+    robot,
+    z_human,
+    mask_human,
+    key,
+    config,
+    n_demos: int,
+    distance: str = "two_sided",
+    resample: tuple[float, float] | None = None,
 ):
     """The reward's demonstrations and the nearest-neighbour alignment to each (pure, jitted).
 
@@ -81,6 +89,9 @@ def nearest_frames(
       z_human: `[H, T_h, D]` human embeddings; mask_human: `[H, T_h]`.
       key: the trial's reward key; n_demos: demonstrations the reward averages over (static).
       distance: the reward's distance (static; `AdaptConfig.reward`).
+      resample: the reward's `(robot_hz, human_hz)` or None (static; `Learned.reward_resample`):
+        the execution is embedded on the human clock and each robot frame shows the nearest
+        frame of the resampled one at its time.
 
     Returns:
       `(idx [n_demos], nn [n_demos, T], distance [n_demos], fitness [])`: the demonstrations
@@ -91,17 +102,24 @@ def nearest_frames(
     from cia_jax.adapt.reward import alignment_fitness, embed_batch
     from cia_jax.align.losses import normalize
     from cia_jax.align.selection import alignment_distance
+    from cia_jax.priors.resample import resample_batch
 
     idx = jax.random.choice(key, z_human.shape[0], (n_demos,), replace=n_demos > z_human.shape[0])
-    z = embed_batch(params, robot, config)[0]  # [T, D]
+    seen = robot if resample is None else resample_batch(robot, *resample)
+    z = embed_batch(params, seen, config)[0]  # [T', D]
     a = normalize(z)
 
     def one(zh, mh):
         cos = jnp.where(mh[None, :], a @ normalize(zh).T, -jnp.inf)
-        return jnp.argmax(cos, axis=1), alignment_distance(z, zh, robot.mask[0], mh)
+        return jnp.argmax(cos, axis=1), alignment_distance(z, zh, seen.mask[0], mh)
 
     nn, dist = jax.vmap(one)(z_human[idx], mask_human[idx])
-    fit = alignment_fitness(params, robot, z_human, mask_human, key, config, n_demos, distance)[0]
+    if resample is not None:  # robot frame t is at t / robot_hz: the resampled frame there
+        t = jnp.arange(robot.mask.shape[1]) * (resample[1] / resample[0])
+        nn = nn[:, jnp.clip(jnp.round(t).astype(jnp.int32), 0, z.shape[0] - 1)]
+    fit = alignment_fitness(
+        params, robot, z_human, mask_human, key, config, n_demos, distance, resample
+    )[0]
     return idx, nn, dist, fit
 
 
@@ -128,7 +146,15 @@ def align(learned, robot, key: jax.Array, n_demos: int, distance: str = "two_sid
     lr = learned
     idx, nn, dist, fit = jax.device_get(
         nearest_frames(
-            lr.iaa_params, batch, lr.z_human, lr.mask_human, key, lr.iaa_config, n_demos, distance
+            lr.iaa_params,
+            batch,
+            lr.z_human,
+            lr.mask_human,
+            key,
+            lr.iaa_config,
+            n_demos,
+            distance,
+            lr.reward_resample,
         )
     )
     b = int(np.argmin(dist))

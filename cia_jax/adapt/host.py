@@ -83,6 +83,9 @@ class Learned:
     directions: jax.Array  # [K, 8]
     z_human: jax.Array  # [H, T, D]
     mask_human: jax.Array  # [H, T]
+    # (robot_hz, human_hz): the reward puts robot executions on the human videos' clock
+    # before embedding them (`AlignmentReward.resample`); None: embedded as they are
+    reward_resample: tuple[float, float] | None = None
 
 
 def _priors_to_record(p: Priors) -> dict:
@@ -178,6 +181,7 @@ class TrialRunner:
             learned.iaa_config,
             cfg.reward_demos,
             cfg.reward,
+            learned.reward_resample,
         )
 
     # -- pieces -------------------------------------------------------------------------

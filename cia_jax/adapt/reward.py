@@ -19,9 +19,14 @@ per-demonstration distance:
 - `"outcome"`: both directions over the last quarter of each video only, each matched in the
   whole other video (`outcome_distance`): the execution must end as the demonstration ends.
   Within a trial the candidates share the rest and approach phases, which the whole-video
-  distances average in; the task's effect (the door shut, the drawer in) is in the end phase. It ranks close_drawer
-  and close_fridge executions better and open_fridge ones worse than `"two_sided"` (README,
-  "Adapt"), so it is an option, not the default.
+  distances average in; the task's effect (the door shut, the drawer in) is in the end phase.
+  The run's default (README, "Adapt").
+
+`resample` (static; `(robot_hz, human_hz)` or None) puts the robot executions on the human
+videos' clock before they are embedded (`cia_jax.priors.resample`): a robot execution is one
+row per plan step (12.5 Hz by default), a human video 30 fps, and the IAAformer reads
+per-frame velocities and a receptive field of `window` frames. `experiments.run` passes it
+with `align.frame_rate = "human"` (its default).
 
 The departures from the paper are named, with their measured effect, in the README.
 
@@ -42,6 +47,7 @@ from flax import struct
 from cia_jax.align.model import IAAConfig, embed
 from cia_jax.align.selection import alignment_distance, outcome_distance, two_sided_distance
 from cia_jax.priors.format import Priors
+from cia_jax.priors.resample import resample_batch
 
 # `AdaptConfig.reward` name -> per-demonstration distance `(z_r, z_h, mask_r, mask_h) -> []`.
 DISTANCES = {
@@ -72,7 +78,7 @@ def embed_batch(params: dict, priors: Priors, config: IAAConfig) -> jax.Array:
     return jax.lax.map(lambda x: embed(params, x, config), priors, batch_size=chunk)
 
 
-@functools.partial(jax.jit, static_argnames=("config", "n_demos", "distance"))
+@functools.partial(jax.jit, static_argnames=("config", "n_demos", "distance", "resample"))
 def alignment_fitness(
     params: dict,
     robot: Priors,
@@ -82,6 +88,7 @@ def alignment_fitness(
     config: IAAConfig,
     n_demos: int = 4,
     distance: str = "two_sided",
+    resample: tuple[float, float] | None = None,
 ) -> jax.Array:
     """Fitness `[B]` of robot executions `robot [B, T, ...]` against human embeddings.
 
@@ -95,6 +102,9 @@ def alignment_fitness(
       n_demos: demonstrations averaged over (static).
       distance: a name of `DISTANCES` (static): "two_sided", "one_sided" (the paper's) or
         "outcome".
+      resample: `(robot_hz, human_hz)` (static): `robot` is resampled from its rate to the
+        human videos' before it is embedded (`priors.resample.resample_batch`); None embeds
+        it as it is.
 
     Returns:
       `[B]` negated mean alignment distance (in `[-4, 0]`; higher is better).
@@ -102,6 +112,8 @@ def alignment_fitness(
     if distance not in DISTANCES:
         raise ValueError(f"alignment_fitness: distance {distance!r}; valid: {', '.join(DISTANCES)}")
     idx = jax.random.choice(key, z_human.shape[0], (n_demos,), replace=n_demos > z_human.shape[0])
+    if resample is not None:
+        robot = resample_batch(robot, *resample)
     z_r = embed_batch(params, robot, config)
     dist = DISTANCES[distance]
 
@@ -122,6 +134,7 @@ class AlignmentReward:
       config: the IAAformer config (static).
       n_demos: demonstrations averaged over (static).
       distance: a name of `DISTANCES` (static; "one_sided" is the paper's).
+      resample: `(robot_hz, human_hz)` or None (static), as in `alignment_fitness`.
     """
 
     params: dict
@@ -130,6 +143,7 @@ class AlignmentReward:
     config: IAAConfig = struct.field(pytree_node=False)
     n_demos: int = struct.field(pytree_node=False, default=4)
     distance: str = struct.field(pytree_node=False, default="two_sided")
+    resample: tuple[float, float] | None = struct.field(pytree_node=False, default=None)
 
     def __call__(self, robot: Priors, key: jax.Array) -> jax.Array:
         return alignment_fitness(
@@ -141,4 +155,5 @@ class AlignmentReward:
             self.config,
             self.n_demos,
             distance=self.distance,
+            resample=self.resample,
         )

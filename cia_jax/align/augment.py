@@ -11,7 +11,14 @@
   probability `p_swap`, the action streams are instead taken from another video, resampled
   in time to this video's length.
 - Object augmentation: the object stream (box, appearance features) is replaced by the first
-  frame of another video's object stream, repeated over all frames.
+  frame of another video's object stream, repeated over all frames (the object never moves);
+  with probability `p_stall`, instead, the video's own object stream is stalled at a frame
+  drawn within its contact span and held there (the interaction stopped part way: the door
+  half open, the drawer not quite shut). The stalled copy is the video itself up to that
+  frame, so its frames are negatives only where its box has come apart from the video's by
+  more than `stall_change` of the video's whole box change (`object_negatives`' mask; the loss
+  takes it as `mask_object`). A departure from the paper (README), off by default here
+  (`p_stall = 0`, Tables II-IV); `experiments.run` trains with `p_stall = 0.5` (`align.stall`).
 
 All functions work on one padded video `[T, ...]` (mask marks real frames) and are pure with
 an explicit PRNG key; `jax.vmap` them over a batch. The contact stream is left unchanged
@@ -45,6 +52,10 @@ class HindsightConfig:
       knots: number of Gaussian knots of the smooth noise over the video.
       p_swap: probability of taking the action streams from the other video.
       ridge: relative regulariser of the weak-perspective fit.
+      p_stall: probability that the object-augmented copy is the stalled own object stream
+        rather than another video's first frame.
+      stall_change: a stalled frame is a negative where its box differs (L1) from the video's
+        by more than this fraction of the video's first-to-last box change.
     """
 
     sigma_pose: float = 0.25
@@ -54,6 +65,8 @@ class HindsightConfig:
     knots: int = 4
     p_swap: float = 0.3
     ridge: float = 1e-3
+    p_stall: float = 0.0  # the paper's augmentation; experiments.run uses 0.5 (align.stall)
+    stall_change: float = 0.25
 
 
 def smooth_noise(key: jax.Array, mask: jax.Array, shape: tuple, knots: int, jitter: float):
@@ -177,8 +190,49 @@ def object_augment(priors: Priors, other: Priors) -> Priors:
     )
 
 
+def stall_object(
+    key: jax.Array, priors: Priors, cfg: HindsightConfig = HindsightConfig()
+) -> tuple[Priors, jax.Array]:
+    """`(stalled, negative [T])`: `priors` with its object stream held from a frame `s` on, `s`
+    uniform over the contact span (first to last frame with `contact > 0.5`; the whole video
+    without contact), and the frames whose box then differs from the video's own by more than
+    `cfg.stall_change` of the first-to-last box change (L1; real frames only)."""
+    box, mask = priors.object_box, priors.mask
+    t = jnp.arange(priors.length)
+    n = jnp.maximum(jnp.sum(mask), 1)
+    touch = (priors.contact > 0.5) & mask
+    any_touch = jnp.any(touch)
+    lo = jnp.where(any_touch, jnp.argmax(touch), 0)
+    hi = jnp.where(any_touch, priors.length - 1 - jnp.argmax(touch[::-1]), n - 1)
+    s = lo + jnp.floor(jax.random.uniform(key) * (hi - lo + 1)).astype(lo.dtype)
+    held = jnp.minimum(t, s)
+    stalled = priors.replace(
+        object_box=box[held],
+        object_feat=None if priors.object_feat is None else priors.object_feat[held],
+    )
+    whole = jnp.sum(jnp.abs(box[n - 1] - box[0]))
+    apart = jnp.sum(jnp.abs(box[held] - box), axis=-1)
+    return stalled, mask & (apart > cfg.stall_change * whole)
+
+
+def object_negatives(
+    key: jax.Array, priors: Priors, other: Priors, cfg: HindsightConfig = HindsightConfig()
+) -> tuple[Priors, jax.Array]:
+    """`(object_augmented, negative [T])`: with probability `cfg.p_stall` the stalled own object
+    stream and its negative frames (`stall_object`), else `object_augment(priors, other)` with
+    every real frame a negative."""
+    k_use, k_at = jax.random.split(key)
+    stalled, neg = stall_object(k_at, priors, cfg)
+    use = jax.random.bernoulli(k_use, cfg.p_stall)
+    copy = jax.tree.map(lambda a, b: jnp.where(use, a, b), stalled, object_augment(priors, other))
+    return copy, jnp.where(use, neg, priors.mask)
+
+
 def hindsight(
     key: jax.Array, priors: Priors, other: Priors, cfg: HindsightConfig = HindsightConfig()
-) -> tuple[Priors, Priors]:
-    """`(action_augmented, object_augmented)` copies of `priors`, using `other` where needed."""
-    return action_augment(key, priors, other, cfg), object_augment(priors, other)
+) -> tuple[Priors, Priors, jax.Array]:
+    """`(action_augmented, object_augmented, object_negative [T])` copies of `priors`, using
+    `other` where needed (`action_augment`, `object_negatives`; the action copy draws with
+    `key` itself, the object copy with `fold_in(key, 1)`, as `train.pair_loss` does)."""
+    obj, neg = object_negatives(jax.random.fold_in(key, 1), priors, other, cfg)
+    return action_augment(key, priors, other, cfg), obj, neg

@@ -13,8 +13,9 @@ on the truncated pair. Semantics (docs/design.md, "Alignment losses"):
   logits `sim(z_hat[m], z_i[k]) / t` over `k`, cross-entropy against `k = m`, mean over `m`.
 - HIC (Eq. loss2): positive `z_j[n*]`, `n* = argmax_n sim(z_i[m], z_j[n])` (no gradient through
   the index); denominator over all frames of `z_i` except `m`, of `z_j` except `n*`, and all
-  frames of the action- and object-augmented sequences of video i; the positive is not in
-  the denominator. Mean over `m`.
+  frames of the action- and object-augmented sequences of video i (the object-augmented ones
+  where `mask_object` marks them: a copy that is the video itself up to some frame is a
+  negative only after it); the positive is not in the denominator. Mean over `m`.
 - Monotonic (Eq. index, loss3): `MI[m] = sum_k k alpha[m, k]`,
   `L = relu(mean_{m >= 2} (MI[m-1] - MI[m]))`.
 
@@ -192,6 +193,7 @@ def hic_loss(
     temperature: float | jax.Array = 0.1,
     mask_i: jax.Array | None = None,
     mask_j: jax.Array | None = None,
+    mask_object: jax.Array | None = None,
 ) -> jax.Array:
     """Hindsight interaction contrastive loss (Eq. loss2).
 
@@ -204,13 +206,16 @@ def hic_loss(
       mask_i: `[M]` real frames of video i; also masks both augmented sequences (they are
         frame-aligned copies of video i).
       mask_j: `[N]` real frames of video j.
+      mask_object: `[M]` the object-augmented frames that are negatives (within `mask_i`);
+        None: all of `mask_i`.
 
     Returns:
       Scalar; it can be negative, since the positive is not in the denominator (as in the paper).
     """
     mask_i, mask_j = _masks(z_i, z_j, mask_i, mask_j)
+    mask_o = mask_i if mask_object is None else mask_i & mask_object
     ps = pair_sims(z_i, z_j, temperature, mask_j, z_action_aug, z_object_aug)
-    return hic_from_sims(ps, temperature, mask_i, mask_j, mask_i, mask_i)
+    return hic_from_sims(ps, temperature, mask_i, mask_j, mask_i, mask_o)
 
 
 def monotonic_loss(
@@ -267,6 +272,7 @@ def total_loss(
     mask_i: jax.Array | None = None,
     mask_j: jax.Array | None = None,
     impl: str = "auto",
+    mask_object: jax.Array | None = None,
 ) -> tuple[jax.Array, dict[str, jax.Array]]:
     """Eq. total-loss: `g_tcc L_tcc + g_hic L_hic + g_mon L_mon`, sharing one similarity pass.
 
@@ -288,11 +294,14 @@ def total_loss(
         the normalisation folded into the elementwise work around the products (6 + 9
         products per pair, listed above `_fused_fwd`); reverse mode only. `"auto"`: the one
         measured faster on the default backend, from the table `AUTO_IMPL` (`auto_impl`).
+      mask_object: `[M]` the object-augmented frames that are HIC negatives (within
+        `mask_i`; `hic_loss`); None: all of `mask_i`.
 
     Returns:
       `(loss, {"tcc": ..., "hic": ..., "mon": ..., "total": ...})`, all scalars.
     """
     mask_i, mask_j = _masks(z_i, z_j, mask_i, mask_j)
+    mask_o = mask_i if mask_object is None else mask_i & mask_object
     if impl == "auto":
         impl = auto_impl()
     if impl == "fused":
@@ -302,13 +311,15 @@ def total_loss(
                 f"{z_i.shape[0]}, got {z_action_aug.shape[0]} and {z_object_aug.shape[0]}"
             )
         t = jnp.asarray(temperature, z_i.dtype)
-        tcc, hic, mon = _fused_parts(z_i, z_j, z_action_aug, z_object_aug, mask_i, mask_j, t)
+        tcc, hic, mon = _fused_parts(
+            z_i, z_j, z_action_aug, z_object_aug, mask_i, mask_j, mask_o, t
+        )
         parts = {"tcc": tcc, "hic": hic, "mon": mon}
     elif impl == "autodiff":
         ps = pair_sims(z_i, z_j, temperature, mask_j, z_action_aug, z_object_aug)
         parts = {
             "tcc": tcc_from_sims(ps, temperature, mask_i),
-            "hic": hic_from_sims(ps, temperature, mask_i, mask_j, mask_i, mask_i),
+            "hic": hic_from_sims(ps, temperature, mask_i, mask_j, mask_i, mask_o),
             "mon": monotonic_from_sims(ps, mask_i),
         }
     else:
@@ -375,16 +386,16 @@ def _sims(P: jax.Array, r_i: jax.Array, r_x: jax.Array) -> jax.Array:
     return P * r_i[:, None] * r_x[None, :]
 
 
-def _hic_logits(ps, rs, mask_i, inv_t):
+def _hic_logits(ps, rs, mask_i, mask_o, inv_t):
     """HIC's logits of the blocks other than `[M, N]`: `(ii, ia, io)`, `_NEG` where excluded
-    (the frame itself in `ii`, padded frames everywhere)."""
+    (the frame itself in `ii`, padded frames everywhere, `io` outside `mask_o`)."""
     (P_ii, _, P_ia, P_io), (r_i, _, r_a, r_o) = ps, rs
     m = P_ii.shape[0]
     keep = mask_i[None, :]
     not_self = keep & (jnp.arange(m)[:, None] != jnp.arange(m)[None, :])
     q_ii = jnp.where(not_self, _sims(P_ii, r_i, r_i) * inv_t, _NEG)
     q_ia = jnp.where(keep, _sims(P_ia, r_i, r_a) * inv_t, _NEG)
-    q_io = jnp.where(keep, _sims(P_io, r_i, r_o) * inv_t, _NEG)
+    q_io = jnp.where(mask_o[None, :], _sims(P_io, r_i, r_o) * inv_t, _NEG)
     return q_ii, q_ia, q_io
 
 
@@ -394,7 +405,7 @@ def _tcc_logits(W, ru, r_i, mask_i, inv_t):
     return jnp.where(mask_i[None, :], rr * inv_t, _NEG), rr
 
 
-def _fused_fwd(z_i, z_j, z_a, z_o, mask_i, mask_j, t):
+def _fused_fwd(z_i, z_j, z_a, z_o, mask_i, mask_j, mask_o, t):
     """The three losses of one pair and the residuals of `_fused_bwd` (same values as
     `pair_sims` and the `*_from_sims` functions)."""
     m, n = z_i.shape[0], z_j.shape[0]
@@ -412,7 +423,7 @@ def _fused_fwd(z_i, z_j, z_a, z_o, mask_i, mask_j, t):
     # HIC's denominator, block by block: the j-block's negatives share alpha's exponentials
     # (shift pos); the other blocks are shifted by their own maximum.
     zq_ij = jnp.sum(jnp.where(iota_n == n_star[:, None], 0.0, e_ij), axis=-1)
-    q_ii, q_ia, q_io = _hic_logits(ps, rs, mask_i, inv_t)
+    q_ii, q_ia, q_io = _hic_logits(ps, rs, mask_i, mask_o, inv_t)
     c_r = jnp.maximum(jnp.maximum(jnp.max(q_ii, -1), jnp.max(q_ia, -1)), jnp.max(q_io, -1))
     z_rest = sum(jnp.sum(jnp.exp(q - c_r[:, None]), axis=-1) for q in (q_ii, q_ia, q_io))
     a1, a2 = pos + jnp.log(zq_ij), c_r + jnp.log(z_rest)  # a2 is finite: z_rest >= 1
@@ -436,19 +447,19 @@ def _fused_fwd(z_i, z_j, z_a, z_o, mask_i, mask_j, t):
     den = jnp.maximum(cnt - 1.0, 1.0)
     x = (jnp.sum(alpha[first] * k) - jnp.sum(alpha[last] * k)) / den
     res = (z_i, z_j, z_a, z_o, rs, ps, alpha, u, ru, W, lse_t, lse_q, n_star, k, first, last)
-    res = res + (den, x, c, fi, mask_i, mask_j, t)
+    res = res + (den, x, c, fi, mask_i, mask_j, mask_o, t)
     return (tcc, hic, jax.nn.relu(x)), res
 
 
 @jax.custom_vjp
-def _fused_parts(z_i, z_j, z_a, z_o, mask_i, mask_j, t):
+def _fused_parts(z_i, z_j, z_a, z_o, mask_i, mask_j, mask_o, t):
     """`(tcc, hic, mon)` of one pair, with the hand-derived backward `_fused_bwd`."""
-    return _fused_fwd(z_i, z_j, z_a, z_o, mask_i, mask_j, t)[0]
+    return _fused_fwd(z_i, z_j, z_a, z_o, mask_i, mask_j, mask_o, t)[0]
 
 
 def _fused_bwd(res, g):
     (z_i, z_j, z_a, z_o, rs, ps, alpha, u, ru, W, lse_t, lse_q, n_star, k, first, last) = res[:16]
-    den, x, c, fi, mask_i, mask_j, t = res[16:]
+    den, x, c, fi, mask_i, mask_j, mask_o, t = res[16:]
     g_tcc, g_hic, g_mon = g
     r_i, r_j, r_a, r_o = rs
     P_ii, P_ij, P_ia, P_io = ps
@@ -482,7 +493,7 @@ def _fused_bwd(res, g):
     l_ij = jnp.where(mask_j[None, :], s_ij * inv_t, _NEG)
     p_ij = jnp.where(is_pos, 0.0, jnp.exp(l_ij - lse_q[:, None]))  # HIC's softmax, j-block
     d_sij = jnp.where(mask_j[None, :], dl[:, None] * (p_ij - is_pos) + d_lij, 0.0) * inv_t
-    q_ii, q_ia, q_io = _hic_logits(ps, rs, mask_i, inv_t)
+    q_ii, q_ia, q_io = _hic_logits(ps, rs, mask_i, mask_o, inv_t)
     d_sii, d_sia, d_sio = (
         dl[:, None] * jnp.exp(q - lse_q[:, None]) * inv_t for q in (q_ii, q_ia, q_io)
     )
@@ -509,7 +520,7 @@ def _fused_bwd(res, g):
     d_zj = d_keys[:n] + d_zj_u - ((r_j * r_j) * jnp.sum(e_ij, axis=0))[:, None] * z_j
     d_za = d_keys[n : n + m] - ((r_a * r_a) * jnp.sum(e_ia, axis=0))[:, None] * z_a
     d_zo = d_keys[n + m :] - ((r_o * r_o) * jnp.sum(e_io, axis=0))[:, None] * z_o
-    return d_zi, d_zj, d_za, d_zo, None, None, d_t.astype(t.dtype)
+    return d_zi, d_zj, d_za, d_zo, None, None, None, d_t.astype(t.dtype)
 
 
 _fused_parts.defvjp(_fused_fwd, _fused_bwd)

@@ -171,12 +171,15 @@ def pair_loss(params, data: Priors, idx: jax.Array, key: jax.Array, cfg: TrainCo
         return loss, {"total": loss}
     if not method.hindsight:
         return peers.iaa_loss_without_hindsight(z_i, z_j, t, method.weights, v_i, v_j)
-    # Action augmentation (swap branch from a third video), object stream of video j.
+    # Action augmentation (swap branch from a third video); object copy: video j's first
+    # object frame, or video i's own object stream stalled part way (its negative frames only).
     p_act = augment.action_augment(k_aug, p_i, p_o, cfg.aug)
-    p_obj = augment.object_augment(p_i, p_j)
+    p_obj, neg = augment.object_negatives(jax.random.fold_in(k_aug, 1), p_i, p_j, cfg.aug)
     z_act = embed_frames(params, p_act, f_i, mcfg)
     z_obj = embed_frames(params, p_obj, f_i, mcfg)
-    return losses.total_loss(z_i, z_j, z_act, z_obj, t, method.weights, v_i, v_j)
+    return losses.total_loss(
+        z_i, z_j, z_act, z_obj, t, method.weights, v_i, v_j, mask_object=neg[f_i]
+    )
 
 
 def sample_pairs(key: jax.Array, n: int, cfg: TrainConfig) -> tuple[jax.Array, jax.Array]:

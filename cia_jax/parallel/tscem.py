@@ -221,7 +221,12 @@ class MJXAux:
 
 @functools.cache
 def make_mjx_evaluate(
-    task: str, substeps: int, iaa_config: IAAConfig, n_demos: int = 4, distance: str = "two_sided"
+    task: str,
+    substeps: int,
+    iaa_config: IAAConfig,
+    n_demos: int = 4,
+    distance: str = "two_sided",
+    resample: tuple[float, float] | None = None,
 ) -> EvaluateFn:
     """`evaluate_fn(aux: MJXAux, latents [B, 8], key) -> Scored [B]` of the adaptation loop.
 
@@ -231,7 +236,7 @@ def make_mjx_evaluate(
     the MJX batched rollout (`evaluate.simulator(task, substeps, "mjx")`, the host's MJX
     simulator) in `aux.layout`, rotations unwrapped, and the alignment reward
     (`AlignmentReward` of `aux`'s weights and embeddings, `n_demos` demonstrations drawn with
-    `key`, `distance` as there). Its `fitness` is what `sharded_iteration` ranks. Cached, so
+    `key`, `distance` and `resample` as there). Its `fitness` is what `sharded_iteration` ranks. Cached, so
     equal arguments give the same function object (and reuse the compiled iteration).
     """
     scenes.check_task(task)
@@ -240,7 +245,7 @@ def make_mjx_evaluate(
 
     def evaluate(aux: MJXAux, latents: jax.Array, key: jax.Array) -> evaluation.Scored:
         reward = AlignmentReward(
-            aux.iaa_params, aux.z_human, aux.mask_human, iaa_config, n_demos, distance
+            aux.iaa_params, aux.z_human, aux.mask_human, iaa_config, n_demos, distance, resample
         )
         return evaluation.evaluate(task, dt, simulate, reward, aux.gan, aux.layout, latents, key)
 

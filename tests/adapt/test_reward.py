@@ -73,3 +73,43 @@ def test_embed_batch_in_chunks_equals_each_videos_embedding(monkeypatch):
     for b in range(10):
         one = jax.tree.map(lambda x, b=b: x[b], videos)
         np.testing.assert_allclose(got[b], np.asarray(embed(params, one, cfg)), atol=2e-6)
+
+
+def test_resampled_reward_embeds_the_robot_on_the_human_clock():
+    """`resample=(robot_hz, human_hz)`: the robot's 9 real rows at 12.5 Hz are the 20 frames of
+    the same 0.64 s at 30 fps, each linearly interpolated (numpy reference), embedded and
+    scored as a video of those frames; `AlignmentReward` passes it through."""
+    from cia_jax.adapt.reward import AlignmentReward
+    from cia_jax.priors.format import Priors
+
+    cfg = IAAConfig(window=5, dim=16, heads=2, temporal_layers=1, out_dim=8)
+    params = init_params(cfg, jax.random.PRNGKey(0))
+    human = _videos(3, 30, jax.random.PRNGKey(1), 28)
+    robot = _videos(2, 10, jax.random.PRNGKey(2), 9)
+    z_h = embed_batch(params, human, cfg)
+    key = jax.random.PRNGKey(3)
+    got = np.asarray(
+        alignment_fitness(params, robot, z_h, human.mask, key, cfg, 2, "outcome", (12.5, 30.0))
+    )
+    t_new = np.arange(20) / 30.0  # (9 - 1) / 12.5 = 0.64 s -> floor(0.64 * 30) + 1 frames
+    t_old = np.arange(9) / 12.5
+    fields = ("wrist_pos", "wrist_rot", "keypoints_2d", "contact", "object_box")
+
+    def interp(x):  # [9, ...] -> [20, ...], column by column
+        flat = np.asarray(x, np.float64).reshape(9, -1)
+        cols = [np.interp(t_new, t_old, flat[:, c]) for c in range(flat.shape[1])]
+        return np.stack(cols, 1).reshape((20,) + x.shape[1:]).astype(np.float32)
+
+    ref = Priors(
+        **{
+            f: np.stack([interp(np.asarray(getattr(robot, f))[b, :9]) for b in range(2)])
+            for f in fields
+        },
+        mask=np.ones((2, 20), bool),
+    )
+    want = np.asarray(alignment_fitness(params, ref, z_h, human.mask, key, cfg, 2, "outcome"))
+    np.testing.assert_allclose(got, want, rtol=1e-4, atol=1e-5)
+    plain = np.asarray(alignment_fitness(params, robot, z_h, human.mask, key, cfg, 2, "outcome"))
+    assert not np.allclose(got, plain, atol=1e-4)  # the clock changes the score
+    bound = AlignmentReward(params, z_h, human.mask, cfg, 2, "outcome", (12.5, 30.0))
+    np.testing.assert_allclose(np.asarray(bound(robot, key)), got, rtol=1e-6)

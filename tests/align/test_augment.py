@@ -88,8 +88,45 @@ def test_vmap_jit_no_recompile(videos):
     batch = pad_batch(videos[:4], 60)
     others = pad_batch(videos[2:6], 60)
     f = jax.jit(jax.vmap(augment.hindsight, in_axes=(0, 0, 0)))
-    a, o = f(jax.random.split(jax.random.key(4), 4), batch, others)
+    a, o, neg = f(jax.random.split(jax.random.key(4), 4), batch, others)
     assert a.wrist_pos.shape == batch.wrist_pos.shape
+    assert neg.shape == batch.mask.shape and not bool(jnp.any(neg & ~batch.mask))
     assert all(bool(jnp.all(jnp.isfinite(x))) for x in jax.tree.leaves(a))
     f(jax.random.split(jax.random.key(5), 4), batch, others)
     assert f._cache_size() == 1
+
+
+def test_stalled_object_copy_and_its_negative_frames(videos):
+    """The stalled copy holds the box from a frame within the contact span; its negatives are
+    the frames whose box has come apart from the video's by more than `stall_change` of the
+    whole change (numpy reference); `p_stall` 0 / 1 picks the other video's first frame / it."""
+    v = videos[1]
+    box = np.asarray(v.object_box, np.float64)
+    touch = np.flatnonzero(np.asarray(v.contact) > 0.5)
+    assert touch.size > 0
+    cfg = HindsightConfig()
+    seen = set()
+    for k in range(12):
+        out, neg = augment.stall_object(jax.random.key(k), v, cfg)
+        got = np.asarray(out.object_box, np.float64)
+        s = int(np.flatnonzero(np.any(got != box, axis=1))[0]) - 1  # last frame still its own
+        assert touch[0] <= s <= touch[-1]
+        np.testing.assert_array_equal(got[: s + 1], box[: s + 1])
+        np.testing.assert_array_equal(got[s:], np.repeat(box[s : s + 1], v.length - s, 0))
+        apart = np.abs(box[np.minimum(np.arange(v.length), s)] - box).sum(1)
+        want = apart > cfg.stall_change * np.abs(box[-1] - box[0]).sum()
+        np.testing.assert_array_equal(np.asarray(neg), want)
+        np.testing.assert_array_equal(out.wrist_pos, v.wrist_pos)
+        seen.add(s)
+    assert len(seen) > 3  # drawn, not fixed
+    other = videos[3]
+    never, all_real = augment.object_negatives(
+        jax.random.key(0), v, other, HindsightConfig(p_stall=0.0)
+    )
+    np.testing.assert_array_equal(never.object_box, augment.object_augment(v, other).object_box)
+    np.testing.assert_array_equal(all_real, v.mask)
+    always, neg1 = augment.object_negatives(
+        jax.random.key(0), v, other, HindsightConfig(p_stall=1.0)
+    )
+    assert not np.array_equal(np.asarray(always.object_box), np.asarray(never.object_box))
+    assert 0 < int(np.sum(neg1)) < v.length

@@ -292,3 +292,29 @@ def test_auto_impl_follows_the_table():
     np.testing.assert_allclose(
         grad("auto")(f32[0]), grad(losses.auto_impl())(f32[0]), rtol=1e-6, atol=1e-7
     )
+
+
+@pytest.mark.parametrize("impl", ["autodiff", "fused"])
+def test_object_negatives_mask_equals_dropping_those_frames(impl):
+    """`mask_object` leaves the masked object-augmented frames out of HIC's denominator: the
+    reference on the object copy's kept frames alone; gradients of both impls agree, and a
+    masked frame gets none."""
+    z_i, z_j, z_a, z_o = _pair(4)
+    keep = np.array([False, False, True, False, True, True, True])
+    f32 = [jnp.asarray(x, jnp.float32) for x in (z_i, z_j, z_a, z_o)]
+    t = 0.2
+    want = _ref_total(z_i, z_j, z_a, z_o[keep], t)
+    total, parts = losses.total_loss(*f32, t, impl=impl, mask_object=jnp.asarray(keep))
+    np.testing.assert_allclose(total, want, **TOL)
+    np.testing.assert_allclose(parts["hic"], ref_hic(z_i, z_j, z_a, z_o[keep], t), **TOL)
+    hic = losses.hic_loss(*f32, t, mask_object=jnp.asarray(keep))
+    np.testing.assert_allclose(hic, ref_hic(z_i, z_j, z_a, z_o[keep], t), **TOL)
+
+    def f(impl_):
+        fn = lambda *z: losses.total_loss(*z, t, impl=impl_, mask_object=jnp.asarray(keep))[0]
+        return jax.grad(fn, argnums=(0, 1, 2, 3))(*f32)
+
+    got, ref = f(impl), f("autodiff")
+    for g, r in zip(got, ref, strict=True):
+        np.testing.assert_allclose(g, r, rtol=1e-4, atol=2e-6)
+    assert float(jnp.abs(got[3][~keep]).max()) == 0.0

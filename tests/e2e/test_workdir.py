@@ -172,14 +172,17 @@ def test_nested_config_round_trips_exactly_through_the_workdir(tmp_path):
 
 def test_align_options_reach_the_iaaformer_and_bad_values_are_refused(tmp_path, monkeypatch):
     """`align.rotation` is the trained model's rotation input; `align.frame_rate` "robot"
-    trains on the human videos resampled to the plan's row rate (30 fps -> 12.5 Hz)."""
+    trains on the human videos resampled to the plan's row rate (30 fps -> 12.5 Hz); "human"
+    trains on them as they are and has the reward put the robot on their clock."""
     from cia_jax.align import train as align_train
     from cia_jax.priors.synthetic import generate_videos
     from experiments import pipeline
 
     with pytest.raises(configs.ConfigError, match="align.rotation 'quat'; valid: axis_angle, 6d"):
         configs.AlignConfig(rotation="quat")
-    with pytest.raises(configs.ConfigError, match="align.frame_rate '30'; valid: native, robot"):
+    with pytest.raises(
+        configs.ConfigError, match="align.frame_rate '30'; valid: native, robot, human"
+    ):
         configs.AlignConfig(frame_rate="30")
     seen = {}
 
@@ -197,6 +200,12 @@ def test_align_options_reach_the_iaaformer_and_bad_values_are_refused(tmp_path, 
     assert seen["cfg"].model.rotation == "6d"
     for h, p in zip(humans, seen["priors"], strict=True):
         assert p.length == int((h.length - 1) * 12.5 / 30.0 + 1e-6) + 1
+    assert pipeline.reward_resample(cfg) is None
+    human = configs.replace(cfg, **{"align.frame_rate": "human"})
+    with pytest.raises(RuntimeError, match="stop"):
+        pipeline.iaaformer_stage(human, humans, tmp_path / "h")
+    assert [p.length for p in seen["priors"]] == [h.length for h in humans]
+    assert pipeline.reward_resample(human) == pytest.approx((12.5, 30.0))
 
 
 def test_old_flat_config_is_refused_in_one_line_naming_the_file_and_the_field(tmp_path):
