@@ -5,7 +5,8 @@ python -m experiments.rescore WORKDIR [WORKDIR ...] [--data DIR] [--seeds K] [--
 For each `experiments.run` workdir (its `config.json`, the trained IAAformer in `iaa/`, the
 execution log `executions.jsonl`, `results.json` of a finished run) the human demonstrations
 are made again as the run made them (the config's synthetic stream, or `--data` for a run on
-recorded priors), every scored execution's logged robot priors are embedded again, and each
+recorded priors), every scored execution's logged robot priors are embedded again (on the run's clock:
+resampled to the human fps with `align.frame_rate` "human"), and each
 execution is scored, against the demonstrations its trial drew (the trial's reward key,
 `experiments.video.reward_key`), by:
 

@@ -21,8 +21,9 @@ offset). Labels are the simulator's success flags. Every execution is filmed by 
 camera (unless `--no-head`) and by the scene's recording camera (`sim.camera`), and scored
 with the one-sided (paper), the two-sided and (recording camera) the outcome reward
 (`adapt.reward.DISTANCES`), 4 demonstrations drawn with one key per layout as a trial draws
-them; with `align.frame_rate` "native", also with the recording
-camera's executions resampled to the human fps before the reward (`priors.resample`).
+them, and (unless `align.frame_rate` is "robot") also with the recording
+camera's executions resampled to the human fps before the reward (`priors.resample`): with
+"human", the run's default, those `/robot_at_human_fps` columns are the run's reward.
 `--rotation` and `--frame-rate` override `align.rotation` / `align.frame_rate` (a different
 IAAformer: use another `--out`). Reported per task and variant: the ROC AUC of the reward
 against success within each layout (mean over layouts with both outcomes) and pooled over all
