@@ -92,22 +92,25 @@ def align_priors(cfg, priors: list) -> list:
     if cfg.align.frame_rate != "robot":
         return list(priors)
     from cia_jax.priors.resample import resample_rate
-    from cia_jax.priors.synthetic import FPS
-    from experiments.trials import plan_dt
 
-    return [resample_rate(p, FPS, 1.0 / plan_dt(cfg)) for p in priors]
+    robot_hz, human_hz = _clocks(cfg)
+    return [resample_rate(p, human_hz, robot_hz) for p in priors]
 
 
 def reward_resample(cfg) -> tuple[float, float] | None:
     """`(robot_hz, human_hz)` with `cfg.align.frame_rate == "human"` (the reward resamples the
     robot's executions to the human fps before embedding them), else None
     (`AlignmentReward.resample`)."""
-    if cfg.align.frame_rate != "human":
-        return None
+    return _clocks(cfg) if cfg.align.frame_rate == "human" else None
+
+
+def _clocks(cfg) -> tuple[float, float]:
+    """`(robot_hz, human_hz)`: the plan's row rate (`trials.plan_dt`) and the human videos' fps
+    (`priors.synthetic.FPS`, also taken for a `--data` folder)."""
     from cia_jax.priors.synthetic import FPS
     from experiments.trials import plan_dt
 
-    return (1.0 / plan_dt(cfg), FPS)
+    return 1.0 / plan_dt(cfg), FPS
 
 
 def iaaformer_config(cfg, seed_offset: int = 0):
